@@ -1,0 +1,102 @@
+"""The critic protocol: ``critic(x: [B, *in], y: [N, B, *out]) -> scores: [N, B]``.
+
+Higher scores are better.  The trainer calls the critic under ``torch.no_grad()``
+(CNT never differentiates through it: it may be a simulator, a reward, a
+measurement) and validates every result with :func:`check_scores`.
+
+A critic written with numpy is wrapped by :func:`numpy_critic`: it receives
+numpy arrays and may return an array or a list.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any, Literal, Protocol
+
+import numpy as np
+import torch
+from torch import Tensor
+
+__all__ = ["Critic", "NonFinite", "CriticError", "check_scores", "numpy_critic", "critic_name"]
+
+NonFinite = Literal["raise", "worst"]
+
+
+class Critic(Protocol):
+    def __call__(self, x: Tensor, y: Tensor) -> Tensor: ...
+
+
+class CriticError(ValueError):
+    """The critic raised or returned something that cannot be ranked."""
+
+
+def critic_name(critic: Callable[..., Any]) -> str:
+    name = getattr(critic, "__qualname__", None) or getattr(critic, "__name__", None)
+    return str(name) if name else type(critic).__name__
+
+
+def check_scores(
+    scores: Any, n_networks: int, batch: int, critic: Callable[..., Any],
+    nonfinite: NonFinite = "raise",
+) -> tuple[Tensor, int]:
+    """Validate one critic result; returns ``(scores: [N, B] float, n_nonfinite)``.
+
+    With ``nonfinite="worst"`` NaN/inf entries become ``-inf`` (ranked last,
+    ties among them to the lower network index); with ``"raise"`` they are an error.
+    """
+    name = critic_name(critic)
+    if not isinstance(scores, Tensor):
+        raise CriticError(
+            f"critic {name!r} returned {type(scores).__name__}, expected a torch.Tensor "
+            f"of shape [N, B] = [{n_networks}, {batch}]; wrap a numpy critic with "
+            "cntrain.numpy_critic"
+        )
+    if tuple(scores.shape) != (n_networks, batch):
+        raise CriticError(
+            f"critic {name!r} returned scores of shape {tuple(scores.shape)}, expected "
+            f"[N, B] = [{n_networks}, {batch}] (one score per network and input; reduce "
+            "over output dimensions inside the critic)"
+        )
+    if not (scores.is_floating_point() or scores.dtype in (torch.int32, torch.int64)):
+        raise CriticError(
+            f"critic {name!r} returned dtype {scores.dtype}; return real-valued scores"
+        )
+    scores = scores.detach().to(torch.float32 if not scores.is_floating_point() else scores.dtype)
+    bad = ~torch.isfinite(scores)
+    n_bad = int(bad.sum())
+    if n_bad:
+        if nonfinite == "raise":
+            raise CriticError(
+                f"critic {name!r} returned {n_bad} non-finite score(s) (NaN or inf) out of "
+                f"{scores.numel()}; fix the critic, or pass nonfinite='worst' to rank such "
+                "outputs last"
+            )
+        scores = scores.masked_fill(bad, float("-inf"))
+    return scores, n_bad
+
+
+def call_critic(
+    critic: Callable[..., Any], x: Tensor, y: Tensor, nonfinite: NonFinite = "raise"
+) -> tuple[Tensor, int]:
+    """Run ``critic(x, y)`` under no_grad and validate: ``y: [N, B, ...] -> [N, B]``."""
+    with torch.no_grad():
+        try:
+            out = critic(x, y.detach())
+        except CriticError:
+            raise
+        except Exception as exc:  # the critic is user code: name it in the message
+            raise CriticError(
+                f"critic {critic_name(critic)!r} raised {type(exc).__name__}: {exc}"
+            ) from exc
+    return check_scores(out, y.shape[0], y.shape[1], critic, nonfinite)
+
+
+def numpy_critic(fn: Callable[[np.ndarray, np.ndarray], Any]) -> Critic:
+    """Adapt a numpy critic ``fn(x: ndarray [B, in], y: ndarray [N, B, out]) -> [N, B]``."""
+
+    def wrapped(x: Tensor, y: Tensor) -> Tensor:
+        out = fn(x.detach().cpu().numpy(), y.detach().cpu().numpy())
+        return torch.as_tensor(np.asarray(out, dtype=np.float64), device=y.device).to(y.dtype)
+
+    wrapped.__qualname__ = critic_name(fn)
+    return wrapped

@@ -1,0 +1,201 @@
+"""N independent networks stored as one stack of parameters and run together.
+
+The user gives a factory ``() -> nn.Module``; it is called N times (each call
+draws its own random initialisation).  The N parameter sets are stacked along a
+new leading dimension (``torch.func.stack_module_state``) and kept as
+``nn.Parameter``s of shape ``[N, ...]``, so one optimiser step updates all
+networks and each network's slice receives gradient only from its own output.
+
+Three ways to run the stack, all giving the same outputs and gradients:
+
+* ``"vmap"``  -- ``torch.func.vmap`` over ``functional_call`` (any module);
+* ``"loop"``  -- a plain Python loop of ``functional_call`` (reference path);
+* ``"fused"`` -- batched matmuls (``torch.baddbmm``) for MLPs, i.e.
+  ``nn.Sequential`` of ``nn.Linear`` and parameter-free element-wise
+  activations; the fast path.
+
+``backend="auto"`` picks ``"fused"`` when the module is such an MLP and
+``"vmap"`` otherwise.
+"""
+
+from __future__ import annotations
+
+import copy
+from collections.abc import Callable
+from typing import Literal
+
+import torch
+from torch import Tensor, nn
+from torch.func import functional_call, stack_module_state, vmap
+
+__all__ = ["Backend", "StackedEnsemble", "EnsembleAverage", "is_fusable_mlp"]
+
+Backend = Literal["auto", "fused", "vmap", "loop"]
+
+# Element-wise activations the fused path may apply as they are.
+_ELEMENTWISE = (
+    nn.ReLU, nn.Tanh, nn.Sigmoid, nn.GELU, nn.SiLU, nn.ELU, nn.LeakyReLU,
+    nn.Softplus, nn.Identity, nn.Hardtanh,
+)
+
+
+def is_fusable_mlp(module: nn.Module) -> bool:
+    """True for ``nn.Sequential`` of ``nn.Linear`` (with bias) and parameter-free
+    element-wise layers (common activations, or any module with
+    ``elementwise = True`` and no parameters, such as :class:`cntrain.nets.Affine`),
+    with no buffers."""
+    if not isinstance(module, nn.Sequential) or len(module) == 0:
+        return False
+    if any(True for _ in module.buffers()):
+        return False
+    for layer in module:
+        if isinstance(layer, nn.Linear):
+            if layer.bias is None:
+                return False
+        elif not (isinstance(layer, _ELEMENTWISE) or getattr(layer, "elementwise", False)):
+            return False
+        elif any(True for _ in layer.parameters()):
+            return False
+    return any(isinstance(layer, nn.Linear) for layer in module)
+
+
+class StackedEnsemble(nn.Module):
+    """N networks built by ``factory`` with stacked parameters ``[N, ...]``.
+
+    ``forward(x: [B, *in]) -> y: [N, B, *out]``: every network sees the same input.
+    Initialisation uses the torch global RNG as the factory does; call it inside
+    ``torch.random.fork_rng`` with a seed for reproducible networks (the trainer
+    does).
+    """
+
+    def __init__(
+        self, factory: Callable[[], nn.Module], n_networks: int, backend: Backend = "auto"
+    ) -> None:
+        super().__init__()
+        if n_networks < 1:
+            raise ValueError(f"n_networks must be >= 1, got {n_networks}")
+        members = [factory() for _ in range(n_networks)]
+        for i, m in enumerate(members):
+            if not isinstance(m, nn.Module):
+                raise ValueError(
+                    f"model factory must return an nn.Module, call {i} returned "
+                    f"{type(m).__name__}"
+                )
+        if len({type(m) for m in members}) != 1 or len(
+            {tuple((k, v.shape) for k, v in m.state_dict().items()) for m in members}
+        ) != 1:
+            raise ValueError("model factory must build identical architectures on every call")
+        if not any(True for _ in members[0].parameters()):
+            raise ValueError("model factory built a module with no parameters")
+        params, buffers = stack_module_state(members)  # type: ignore[arg-type]
+        self.n_networks = n_networks
+        self._names = list(params)
+        # Module names may contain dots; keep a name map for nn.Module registration.
+        self.stacked = nn.ParameterDict(
+            {k.replace(".", "__"): nn.Parameter(v) for k, v in params.items()}
+        )
+        for k, v in buffers.items():
+            self.register_buffer("buf__" + k.replace(".", "__"), v)
+        self._buffer_names = list(buffers)
+        # A parameter-free skeleton for functional_call and for materialising networks.
+        # Kept out of the module tree (not a submodule) so .to(device) and state_dict skip it.
+        object.__setattr__(self, "template", copy.deepcopy(members[0]).to("meta"))
+        self.template: nn.Module
+        self._fusable = is_fusable_mlp(members[0])
+        self.backend: Backend = "auto"
+        self.set_backend(backend)
+
+    # -- parameter access ----------------------------------------------------
+    def params(self) -> dict[str, Tensor]:
+        """Stacked parameters by their module names, ``name -> [N, ...]``."""
+        return {k: self.stacked[k.replace(".", "__")] for k in self._names}
+
+    def buffers_by_name(self) -> dict[str, Tensor]:
+        return {k: getattr(self, "buf__" + k.replace(".", "__")) for k in self._buffer_names}
+
+    def set_backend(self, backend: Backend) -> None:
+        if backend not in ("auto", "fused", "vmap", "loop"):
+            raise ValueError(f"backend must be auto|fused|vmap|loop, got {backend!r}")
+        if backend == "fused" and not self._fusable:
+            raise ValueError(
+                "backend='fused' needs an nn.Sequential of nn.Linear and element-wise "
+                "activations; use backend='vmap' for other modules"
+            )
+        if backend == "auto":
+            backend = "fused" if self._fusable else "vmap"
+        self.backend = backend
+
+    # -- forward paths ---------------------------------------------------------
+    def forward(self, x: Tensor) -> Tensor:
+        if self.backend == "fused":
+            return self._forward_fused(x)
+        if self.backend == "vmap":
+            return self._forward_vmap(x)
+        return self._forward_loop(x)
+
+    def _forward_fused(self, x: Tensor) -> Tensor:
+        # x: [B, in] -> h: [N, B, in]; per Linear, h = b + h @ W^T (batched over N).
+        params = self.params()
+        h = x.unsqueeze(0).expand(self.n_networks, *x.shape)
+        for name, layer in self.template.named_children():
+            if isinstance(layer, nn.Linear):
+                w = params[f"{name}.weight"]  # [N, out, in]
+                b = params[f"{name}.bias"]  # [N, out]
+                h = torch.baddbmm(b.unsqueeze(1), h, w.transpose(1, 2))
+            else:
+                h = layer(h)
+        return h
+
+    def _forward_vmap(self, x: Tensor) -> Tensor:
+        def one(p: dict[str, Tensor], b: dict[str, Tensor], inp: Tensor) -> Tensor:
+            return functional_call(self.template, (p, b), (inp,))  # type: ignore[no-any-return]
+
+        return vmap(one, in_dims=(0, 0, None), randomness="different")(  # type: ignore[no-any-return]
+            self.params(), self.buffers_by_name(), x
+        )
+
+    def _forward_loop(self, x: Tensor) -> Tensor:
+        params, bufs = self.params(), self.buffers_by_name()
+        outs = [
+            functional_call(
+                self.template,
+                ({k: v[i] for k, v in params.items()}, {k: v[i] for k, v in bufs.items()}),
+                (x,),
+            )
+            for i in range(self.n_networks)
+        ]
+        return torch.stack(outs)
+
+    # -- materialisation -------------------------------------------------------
+    def network(self, i: int) -> nn.Module:
+        """An independent ``nn.Module`` holding a copy of network ``i``'s parameters."""
+        if not 0 <= i < self.n_networks:
+            raise ValueError(f"network index must be in [0, {self.n_networks}), got {i}")
+        net = copy.deepcopy(self.template).to_empty(device=self._device())
+        state = {k: v[i].detach().clone() for k, v in self.params().items()}
+        state.update({k: v[i].detach().clone() for k, v in self.buffers_by_name().items()})
+        net.load_state_dict(state)
+        return net.eval()
+
+    def networks(self) -> list[nn.Module]:
+        return [self.network(i) for i in range(self.n_networks)]
+
+    def _device(self) -> torch.device:
+        return next(iter(self.stacked.values())).device
+
+    def snapshot(self) -> dict[str, Tensor]:
+        """Detached copy of every stacked parameter and buffer (for best-so-far tracking)."""
+        out = {k: v.detach().clone() for k, v in self.params().items()}
+        out.update({"buffer:" + k: v.detach().clone() for k, v in self.buffers_by_name().items()})
+        return out
+
+
+class EnsembleAverage(nn.Module):
+    """Inference by averaging the outputs of several networks (the paper's future work)."""
+
+    def __init__(self, networks: list[nn.Module]) -> None:
+        super().__init__()
+        self.members = nn.ModuleList(networks)
+
+    def forward(self, x: Tensor) -> Tensor:
+        return torch.stack([m(x) for m in self.members]).mean(dim=0)

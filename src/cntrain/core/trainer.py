@@ -1,0 +1,385 @@
+"""The collaborative trainer (paper Section 3).
+
+One training step, top to bottom (see :meth:`CollaborativeTrainer._step`):
+
+1. draw a batch ``x: [B, in]`` (sampler or fixed dataset, seeded generator);
+2. run the N networks on it: ``y: [N, B, out]``;
+3. score every output with the critic under ``no_grad``: ``scores: [N, B]``;
+4. per-network ranking losses (Eq. 1-3), summed, one backward (targets are
+   detached, so each network only gets gradient from its own loss);
+5. one Adam step with the same learning rate for every network.
+
+Every ``eval_every`` steps the networks are scored on a fixed validation set
+(mean critic score per network).  Training stops when the mean of those scores
+across networks has not improved for ``patience`` evaluations (the paper's rule),
+or at ``max_steps`` / ``max_time_s``.  Each network's best-validated parameters
+are kept and returned.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+import time
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any, Literal
+
+import torch
+from torch import Tensor, nn
+from tqdm.auto import tqdm
+
+from .checkpoint import FORMAT, VERSION, atomic_save, read_checkpoint
+from .critic import NonFinite, call_critic
+from .ensemble import Backend, EnsembleAverage, StackedEnsemble
+from .ranking import cnt_losses
+
+__all__ = ["CollaborativeTrainer", "FitResult", "History", "Sampler", "lr_at"]
+
+Sampler = Callable[[int, torch.Generator], Tensor]
+Schedule = Literal["constant", "cosine"]
+Selection = Literal["random", "best", "ensemble"]
+
+
+def lr_at(step: int, total: int, lr: float, schedule: Schedule, lr_final: float, warmup: int) -> float:
+    """Learning rate at ``step`` (0-based) of ``total``: linear warm-up, then constant
+    (paper) or cosine decay from ``lr`` to ``lr_final``."""
+    if warmup > 0 and step < warmup:
+        return lr * (step + 1) / warmup
+    if schedule == "constant":
+        return lr
+    span = max(1, total - warmup)
+    frac = min(1.0, (step - warmup) / span)
+    return lr_final + 0.5 * (lr - lr_final) * (1.0 + math.cos(math.pi * frac))
+
+
+@dataclass
+class History:
+    """One row per evaluation; ``train_loss`` is the mean since the previous one."""
+
+    step: list[int] = field(default_factory=list)
+    samples: list[int] = field(default_factory=list)
+    train_loss: list[list[float]] = field(default_factory=list)  # [evals][N]
+    val_score: list[list[float]] = field(default_factory=list)  # [evals][N]
+    lr: list[float] = field(default_factory=list)
+    wall_s: list[float] = field(default_factory=list)
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+@dataclass
+class FitResult:
+    networks: list[nn.Module]  # all N, each at its best validation score
+    chosen: int  # index of the network kept for inference
+    network: nn.Module  # the inference module (networks[chosen], or an average)
+    history: History
+    best_val: list[float]  # [N]
+    stop_reason: str  # max_steps | patience | max_time | interrupted
+    steps: int
+    samples_seen: int
+    wall_s: float
+    collapses: list[dict[str, float]]  # events where a network lost most of its gains
+    nonfinite_scores: int  # critic entries ranked last under nonfinite="worst"
+
+
+class CollaborativeTrainer:
+    """Train ``n_networks`` copies of ``model()`` from a critic's scores (CNT).
+
+    Args:
+        model: factory called once per network (each call a fresh random init).
+        critic: ``critic(x: [B, in], y: [N, B, out]) -> scores [N, B]``, higher is better.
+        n_networks: N >= 2 (paper: 3).
+        lr: Adam learning rate, shared by all networks (paper).
+        batch_size: inputs per step.
+        seed: seeds initialisation, batches and the random choice of network.
+        backend: how the stack runs: auto | fused | vmap | loop.
+        lr_schedule: constant (paper) or cosine (decay to ``lr_final`` over ``max_steps``).
+        lr_final: final learning rate of the cosine schedule.
+        warmup_steps: linear warm-up steps (0 = none).
+        nonfinite: "raise" on NaN/inf scores, or "worst" to rank them last.
+        selection: network kept for inference: random (paper), best (validation) or
+            ensemble (output average of all N; the paper's future work).
+        collapse_fraction: a network whose validation score loses more than this
+            fraction of its gain (first evaluation -> best) on two evaluations in a
+            row is reported as collapsed (logged and listed in the result).
+        log_dir: TensorBoard folder (None = no TensorBoard).
+        quiet: no progress bar.
+        device: torch device for networks and inputs.
+    """
+
+    def __init__(
+        self, model: Callable[[], nn.Module], critic: Callable[[Tensor, Tensor], Tensor],
+        n_networks: int = 3, lr: float = 1e-3, batch_size: int = 256, seed: int = 0,
+        backend: Backend = "auto", lr_schedule: Schedule = "constant", lr_final: float = 0.0,
+        warmup_steps: int = 0, nonfinite: NonFinite = "raise", selection: Selection = "random",
+        collapse_fraction: float = 0.5, log_dir: str | Path | None = None, quiet: bool = False,
+        device: str | torch.device = "cpu",
+    ) -> None:
+        if not isinstance(n_networks, int) or n_networks < 2:
+            raise ValueError(f"n_networks must be an integer >= 2 (paper: 3), got {n_networks!r}")
+        if not (lr > 0 and math.isfinite(lr)):
+            raise ValueError(f"lr must be a positive number, got {lr!r}")
+        if not isinstance(batch_size, int) or batch_size < 1:
+            raise ValueError(f"batch_size must be an integer >= 1, got {batch_size!r}")
+        if lr_schedule not in ("constant", "cosine"):
+            raise ValueError(f"lr_schedule must be 'constant' or 'cosine', got {lr_schedule!r}")
+        if not 0 <= lr_final <= lr:
+            raise ValueError(f"lr_final must be in [0, lr={lr}], got {lr_final!r}")
+        if warmup_steps < 0:
+            raise ValueError(f"warmup_steps must be >= 0, got {warmup_steps!r}")
+        if nonfinite not in ("raise", "worst"):
+            raise ValueError(f"nonfinite must be 'raise' or 'worst', got {nonfinite!r}")
+        if selection not in ("random", "best", "ensemble"):
+            raise ValueError(f"selection must be random|best|ensemble, got {selection!r}")
+        if not callable(critic):
+            raise ValueError("critic must be callable: critic(x [B, in], y [N, B, out]) -> [N, B]")
+        self.critic, self.n, self.lr, self.batch_size, self.seed = critic, n_networks, lr, batch_size, seed
+        self.lr_schedule, self.lr_final, self.warmup = lr_schedule, lr_final, warmup_steps
+        self.nonfinite, self.selection, self.collapse_fraction = nonfinite, selection, collapse_fraction
+        self.log_dir, self.quiet, self.device = log_dir, quiet, torch.device(device)
+        with torch.random.fork_rng(devices=[]):
+            torch.manual_seed(seed)
+            self.ensemble = StackedEnsemble(model, n_networks, backend).to(self.device)
+        try:
+            self.opt = torch.optim.Adam(self.ensemble.parameters(), lr=lr, fused=True)
+        except (RuntimeError, TypeError):  # fused Adam unavailable for this device/dtype
+            self.opt = torch.optim.Adam(self.ensemble.parameters(), lr=lr, foreach=True)
+        self.gen = torch.Generator().manual_seed(seed)
+        # Training state (all of it goes into checkpoints).
+        self.step = 0
+        self.history = History()
+        self.best_val = [-math.inf] * n_networks
+        self.first_val: list[float] | None = None
+        self.best_params = self.ensemble.snapshot()
+        self.best_mean, self.bad_evals = -math.inf, 0
+        self.collapses: list[dict[str, float]] = []
+        self.collapsed = [False] * n_networks
+        self.low_evals = [0] * n_networks
+        self.loss_sum, self.loss_count = torch.zeros(n_networks), 0
+        self.nonfinite_count = 0
+        self.data_perm: Tensor | None = None
+        self.data_pos = 0
+        self.wall_s = 0.0
+        self.result: FitResult | None = None
+
+    # -- inputs ------------------------------------------------------------------
+    def _batch(self, source: Sampler | Tensor) -> Tensor:
+        if isinstance(source, Tensor):  # fixed dataset: epochs of seeded permutations
+            if self.data_perm is None or self.data_pos + self.batch_size > len(self.data_perm):
+                self.data_perm, self.data_pos = torch.randperm(len(source), generator=self.gen), 0
+            idx = self.data_perm[self.data_pos : self.data_pos + self.batch_size]
+            self.data_pos += self.batch_size
+            x = source[idx]
+        else:
+            x = source(self.batch_size, self.gen)
+            if not isinstance(x, Tensor) or x.dim() < 2 or x.shape[0] != self.batch_size:
+                got = tuple(x.shape) if isinstance(x, Tensor) else type(x).__name__
+                raise ValueError(
+                    f"sampler must return a tensor [batch_size={self.batch_size}, in_features], "
+                    f"got {got}"
+                )
+            if not x.is_floating_point() or not bool(torch.isfinite(x).all()):
+                raise ValueError("sampler returned non-float or non-finite inputs")
+        return x.to(self.device)
+
+    # -- one step ----------------------------------------------------------------
+    def _step(self, x: Tensor, total: int) -> None:
+        lr = lr_at(self.step, total, self.lr, self.lr_schedule, self.lr_final, self.warmup)
+        for group in self.opt.param_groups:
+            group["lr"] = lr
+        y = self.ensemble(x)  # [N, B, out]
+        scores, n_bad = call_critic(self.critic, x, y, self.nonfinite)  # [N, B]
+        self.nonfinite_count += n_bad
+        losses = cnt_losses(y.flatten(2), scores)  # [N]
+        self.opt.zero_grad(set_to_none=True)
+        losses.sum().backward()
+        self.opt.step()
+        self.loss_sum += losses.detach().cpu()
+        self.loss_count += 1
+        self.step += 1
+
+    # -- validation ----------------------------------------------------------------
+    @torch.no_grad()
+    def validate(self, val_inputs: Tensor, chunk: int = 8192) -> list[float]:
+        """Mean critic score per network on ``val_inputs: [M, in]`` -> ``[N]``."""
+        total = torch.zeros(self.n, dtype=torch.float64)
+        for start in range(0, len(val_inputs), chunk):
+            xb = val_inputs[start : start + chunk].to(self.device)
+            s, _ = call_critic(self.critic, xb, self.ensemble(xb), self.nonfinite)
+            total += s.double().sum(dim=1).cpu()
+        return (total / len(val_inputs)).tolist()
+
+    def _evaluate(self, val_inputs: Tensor, writer: Any) -> None:
+        scores = self.validate(val_inputs)
+        if self.first_val is None:
+            self.first_val = list(scores)
+        current = self.ensemble.snapshot()
+        for i, s in enumerate(scores):
+            if s > self.best_val[i]:
+                self.best_val[i] = s
+                for k, v in current.items():
+                    self.best_params[k][i] = v[i]
+            # Collapse: lost more than collapse_fraction of the gain since the first
+            # evaluation, on two evaluations in a row (one noisy dip is not a collapse).
+            gain = self.best_val[i] - self.first_val[i]
+            low = gain > 0 and self.best_val[i] - s > self.collapse_fraction * gain
+            self.low_evals[i] = self.low_evals[i] + 1 if low else 0
+            if self.low_evals[i] >= 2 and not self.collapsed[i]:
+                self.collapsed[i] = True
+                event = {"step": float(self.step), "network": float(i),
+                         "best": self.best_val[i], "current": s}
+                self.collapses.append(event)
+                tqdm.write(f"cntrain: network {i} collapsed at step {self.step}: validation "
+                           f"score {s:.4g} vs best {self.best_val[i]:.4g}", file=sys.stderr)
+        mean = sum(scores) / len(scores)
+        if mean > self.best_mean:
+            self.best_mean, self.bad_evals = mean, 0
+        else:
+            self.bad_evals += 1
+        train = (self.loss_sum / max(1, self.loss_count)).tolist()
+        self.loss_sum, self.loss_count = torch.zeros(self.n), 0
+        lr = self.opt.param_groups[0]["lr"]
+        h = self.history
+        h.step.append(self.step)
+        h.samples.append(self.step * self.batch_size)
+        h.train_loss.append(train)
+        h.val_score.append(list(scores))
+        h.lr.append(lr)
+        h.wall_s.append(self.wall_s)
+        if writer is not None:
+            for i in range(self.n):
+                writer.add_scalar(f"train/loss_{i}", train[i], self.step)
+                writer.add_scalar(f"eval/score_{i}", scores[i], self.step)
+            writer.add_scalar("eval/mean_score", mean, self.step)
+            writer.add_scalar("train/lr", lr, self.step)
+            writer.add_scalar("train/nonfinite_scores", self.nonfinite_count, self.step)
+
+    # -- the loop --------------------------------------------------------------------
+    def fit(
+        self, inputs: Sampler | Tensor, max_steps: int, val_inputs: Tensor, eval_every: int = 250,
+        patience: int | None = 10, max_time_s: float | None = None,
+        checkpoint_path: str | Path | None = None, checkpoint_every: int | None = None,
+    ) -> FitResult:
+        """Train until ``max_steps`` (counted from step 0, so a restored trainer
+        continues), ``patience`` evaluations without improvement of the mean
+        validation score (None = never), or ``max_time_s`` seconds of this call.
+
+        ``inputs``: a sampler ``sample(batch_size, generator) -> [B, in]`` or a
+        fixed dataset ``[M, in]``.  ``val_inputs: [M_val, in]``.
+        """
+        if not isinstance(max_steps, int) or max_steps < 1:
+            raise ValueError(f"max_steps must be an integer >= 1, got {max_steps!r}")
+        if not isinstance(eval_every, int) or eval_every < 1:
+            raise ValueError(f"eval_every must be an integer >= 1, got {eval_every!r}")
+        if patience is not None and patience < 1:
+            raise ValueError(f"patience must be >= 1 or None, got {patience!r}")
+        if not isinstance(val_inputs, Tensor) or val_inputs.dim() < 2 or len(val_inputs) == 0:
+            raise ValueError("val_inputs must be a non-empty tensor [M, in_features]")
+        if isinstance(inputs, Tensor) and len(inputs) < self.batch_size:
+            raise ValueError(f"dataset has {len(inputs)} rows, fewer than batch_size={self.batch_size}")
+        writer = None
+        if self.log_dir is not None:
+            from torch.utils.tensorboard import SummaryWriter
+
+            writer = SummaryWriter(str(self.log_dir), purge_step=self.step)
+        bar = tqdm(total=max_steps, initial=self.step, disable=self.quiet or not sys.stderr.isatty(),
+                   desc="cntrain", unit="step", dynamic_ncols=True)
+        stop, t0, wall0 = "max_steps", time.perf_counter(), self.wall_s
+        try:
+            while self.step < max_steps:
+                self._step(self._batch(inputs), max_steps)
+                self.wall_s = wall0 + time.perf_counter() - t0
+                bar.update(1)
+                if self.step % eval_every == 0 or self.step == max_steps:
+                    self._evaluate(val_inputs, writer)
+                    bar.set_postfix(val=f"{sum(self.history.val_score[-1]) / self.n:.4g}")
+                    if patience is not None and self.bad_evals >= patience:
+                        stop = "patience"
+                if checkpoint_path is not None and checkpoint_every and self.step % checkpoint_every == 0:
+                    self.save(checkpoint_path)
+                if stop == "patience":
+                    break
+                if max_time_s is not None and time.perf_counter() - t0 >= max_time_s:
+                    stop = "max_time"
+                    break
+        except KeyboardInterrupt:
+            stop = "interrupted"
+        finally:
+            bar.close()
+        if not self.history.step or self.history.step[-1] != self.step:
+            self._evaluate(val_inputs, writer)  # the last parameters are validated too
+        if writer is not None:
+            writer.close()
+        self.result = self._result(stop)
+        if checkpoint_path is not None:
+            self.save(checkpoint_path)
+        return self.result
+
+    def _result(self, stop: str) -> FitResult:
+        networks = []
+        for i in range(self.n):
+            net = self.ensemble.network(i)
+            net.load_state_dict({k.removeprefix("buffer:"): v[i] for k, v in self.best_params.items()})
+            networks.append(net)
+        if self.selection == "random":  # paper: one network at random (seeded)
+            chosen = int(torch.randint(self.n, (1,), generator=torch.Generator().manual_seed(self.seed)))
+        else:
+            chosen = max(range(self.n), key=lambda i: self.best_val[i])
+        network = EnsembleAverage(networks).eval() if self.selection == "ensemble" else networks[chosen]
+        return FitResult(
+            networks=networks, chosen=chosen, network=network, history=self.history,
+            best_val=list(self.best_val), stop_reason=stop, steps=self.step,
+            samples_seen=self.step * self.batch_size, wall_s=self.wall_s,
+            collapses=list(self.collapses), nonfinite_scores=self.nonfinite_count,
+        )
+
+    # -- checkpoints -------------------------------------------------------------------
+    def config(self) -> dict[str, Any]:
+        return {"n_networks": self.n, "lr": self.lr, "batch_size": self.batch_size, "seed": self.seed,
+                "backend": self.ensemble.backend, "lr_schedule": self.lr_schedule,
+                "lr_final": self.lr_final, "warmup_steps": self.warmup, "nonfinite": self.nonfinite,
+                "selection": self.selection, "collapse_fraction": self.collapse_fraction}
+
+    def save(self, path: str | Path) -> None:
+        """Write the whole training state atomically (resumable with :meth:`restore`)."""
+        result = self.result or self._result("checkpoint")
+        atomic_save({
+            "format": FORMAT, "version": VERSION, "config": self.config(),
+            "ensemble": self.ensemble.state_dict(), "optimizer": self.opt.state_dict(),
+            "rng": {"data": self.gen.get_state(), "torch": torch.get_rng_state()},
+            "step": self.step, "history": self.history.to_dict(), "best_val": self.best_val,
+            "first_val": self.first_val, "best_params": self.best_params,
+            "best_mean": self.best_mean, "bad_evals": self.bad_evals,
+            "collapses": self.collapses, "collapsed": self.collapsed, "low_evals": self.low_evals,
+            "loss_sum": self.loss_sum, "loss_count": self.loss_count,
+            "nonfinite_count": self.nonfinite_count, "data_perm": self.data_perm,
+            "data_pos": self.data_pos, "wall_s": self.wall_s,
+            "inference": result.network, "chosen": result.chosen,
+        }, path)
+
+    def restore(self, path: str | Path) -> None:
+        """Load a checkpoint written by :meth:`save` into this trainer, which must
+        have been built with the same model factory and settings; ``fit`` then
+        continues exactly where the saved run stopped."""
+        ck = read_checkpoint(path)
+        mine, theirs = self.config(), ck["config"]
+        diff = {k: (theirs.get(k), v) for k, v in mine.items() if theirs.get(k) != v}
+        if diff:
+            raise ValueError(f"checkpoint {str(path)!r} was made with other settings "
+                             f"(checkpoint, this trainer): {diff}")
+        try:
+            self.ensemble.load_state_dict(ck["ensemble"])
+        except RuntimeError as exc:
+            raise ValueError(f"checkpoint {str(path)!r} holds another architecture: {exc}") from exc
+        self.opt.load_state_dict(ck["optimizer"])
+        self.gen.set_state(ck["rng"]["data"])
+        torch.set_rng_state(ck["rng"]["torch"])
+        self.step, self.history = ck["step"], History(**ck["history"])
+        self.best_val, self.first_val, self.best_params = ck["best_val"], ck["first_val"], ck["best_params"]
+        self.best_mean, self.bad_evals = ck["best_mean"], ck["bad_evals"]
+        self.collapses, self.collapsed, self.low_evals = ck["collapses"], ck["collapsed"], ck["low_evals"]
+        self.loss_sum, self.loss_count = ck["loss_sum"], ck["loss_count"]
+        self.nonfinite_count, self.data_perm, self.data_pos = ck["nonfinite_count"], ck["data_perm"], ck["data_pos"]
+        self.wall_s, self.result = ck["wall_s"], None

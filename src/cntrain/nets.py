@@ -1,0 +1,47 @@
+"""Network builders shared by tasks, baselines and examples."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+from torch import Tensor, nn
+
+__all__ = ["Affine", "mlp"]
+
+
+def mlp(
+    in_features: int, hidden: Sequence[int], out_features: int, out_activation: nn.Module | None = None
+) -> nn.Sequential:
+    """Feed-forward ReLU network ``in -> hidden... -> out`` (the paper's architecture:
+    ``hidden=(200, 200, 200)`` for Griewank and FK).  A plain ``nn.Sequential`` of
+    ``Linear``/``ReLU``, so stacked ensembles take the fused batched-matmul path."""
+    if in_features < 1 or out_features < 1 or any(h < 1 for h in hidden):
+        raise ValueError(f"layer sizes must be >= 1, got in={in_features}, hidden={list(hidden)}, "
+                         f"out={out_features}")
+    layers: list[nn.Module] = []
+    width = in_features
+    for h in hidden:
+        layers += [nn.Linear(width, h), nn.ReLU()]
+        width = h
+    layers.append(nn.Linear(width, out_features))
+    if out_activation is not None:
+        layers.append(out_activation)
+    return nn.Sequential(*layers)
+
+
+class Affine(nn.Module):
+    """Fixed element-wise ``x * scale + shift`` (no parameters): input and output
+    scaling inside a network, so the network maps raw inputs to raw outputs and a
+    saved network needs no separate pre/post-processing."""
+
+    elementwise = True  # lets stacked ensembles keep the fused path
+
+    def __init__(self, scale: float, shift: float = 0.0) -> None:
+        super().__init__()
+        self.scale, self.shift = float(scale), float(shift)
+
+    def forward(self, x: Tensor) -> Tensor:
+        return x * self.scale + self.shift
+
+    def extra_repr(self) -> str:
+        return f"scale={self.scale}, shift={self.shift}"
