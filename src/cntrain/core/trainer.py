@@ -95,9 +95,10 @@ class CollaborativeTrainer:
         batch_size: inputs per step.
         seed: seeds initialisation, batches and the random choice of network.
         backend: how the stack runs: auto | fused | vmap | loop.
-        lr_schedule: constant (paper) or cosine (decay to ``lr_final`` over ``max_steps``).
+        lr_schedule: constant (paper) or cosine (decay to ``lr_final``).
         lr_final: final learning rate of the cosine schedule.
         warmup_steps: linear warm-up steps (0 = none).
+        schedule_steps: length of the cosine schedule; None = the ``max_steps`` of ``fit``.
         nonfinite: "raise" on NaN/inf scores, or "worst" to rank them last.
         selection: network kept for inference: random (paper), best (validation) or
             ensemble (output average of all N; the paper's future work).
@@ -113,7 +114,7 @@ class CollaborativeTrainer:
         self, model: Callable[[], nn.Module], critic: Callable[[Tensor, Tensor], Tensor],
         n_networks: int = 3, lr: float = 1e-3, batch_size: int = 256, seed: int = 0,
         backend: Backend = "auto", lr_schedule: Schedule = "constant", lr_final: float = 0.0,
-        warmup_steps: int = 0, nonfinite: NonFinite = "raise", selection: Selection = "random",
+        warmup_steps: int = 0, schedule_steps: int | None = None, nonfinite: NonFinite = "raise", selection: Selection = "random",
         collapse_fraction: float = 0.5, log_dir: str | Path | None = None, quiet: bool = False,
         device: str | torch.device = "cpu",
     ) -> None:
@@ -129,6 +130,8 @@ class CollaborativeTrainer:
             raise ValueError(f"lr_final must be in [0, lr={lr}], got {lr_final!r}")
         if warmup_steps < 0:
             raise ValueError(f"warmup_steps must be >= 0, got {warmup_steps!r}")
+        if schedule_steps is not None and schedule_steps < 1:
+            raise ValueError(f"schedule_steps must be >= 1 or None, got {schedule_steps!r}")
         if nonfinite not in ("raise", "worst"):
             raise ValueError(f"nonfinite must be 'raise' or 'worst', got {nonfinite!r}")
         if selection not in ("random", "best", "ensemble"):
@@ -137,6 +140,7 @@ class CollaborativeTrainer:
             raise ValueError("critic must be callable: critic(x [B, in], y [N, B, out]) -> [N, B]")
         self.critic, self.n, self.lr, self.batch_size, self.seed = critic, n_networks, lr, batch_size, seed
         self.lr_schedule, self.lr_final, self.warmup = lr_schedule, lr_final, warmup_steps
+        self.schedule_steps = schedule_steps
         self.nonfinite, self.selection, self.collapse_fraction = nonfinite, selection, collapse_fraction
         self.log_dir, self.quiet, self.device = log_dir, quiet, torch.device(device)
         with torch.random.fork_rng(devices=[]):
@@ -289,7 +293,7 @@ class CollaborativeTrainer:
         stop, t0, wall0 = "max_steps", time.perf_counter(), self.wall_s
         try:
             while self.step < max_steps:
-                self._step(self._batch(inputs), max_steps)
+                self._step(self._batch(inputs), self.schedule_steps or max_steps)
                 self.wall_s = wall0 + time.perf_counter() - t0
                 bar.update(1)
                 if self.step % eval_every == 0 or self.step == max_steps:
@@ -339,7 +343,8 @@ class CollaborativeTrainer:
     def config(self) -> dict[str, Any]:
         return {"n_networks": self.n, "lr": self.lr, "batch_size": self.batch_size, "seed": self.seed,
                 "backend": self.ensemble.backend, "lr_schedule": self.lr_schedule,
-                "lr_final": self.lr_final, "warmup_steps": self.warmup, "nonfinite": self.nonfinite,
+                "lr_final": self.lr_final, "warmup_steps": self.warmup,
+                "schedule_steps": self.schedule_steps, "nonfinite": self.nonfinite,
                 "selection": self.selection, "collapse_fraction": self.collapse_fraction}
 
     def save(self, path: str | Path) -> None:

@@ -1,0 +1,101 @@
+import pytest
+import torch
+from torch import nn
+
+from cntrain.core.ensemble import EnsembleAverage, StackedEnsemble, is_fusable_mlp
+from cntrain.core.ranking import cnt_losses
+from cntrain.nets import Affine, mlp
+
+
+class Residual(nn.Module):
+    """A module the fused path cannot take (forces vmap/loop)."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.a = nn.Linear(2, 8)
+        self.b = nn.Linear(8, 2)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return x + self.b(torch.tanh(self.a(x)))
+
+
+def build(factory, backend: str, seed: int = 0) -> StackedEnsemble:
+    torch.manual_seed(seed)
+    return StackedEnsemble(factory, 3, backend)  # type: ignore[arg-type]
+
+
+def outputs_and_grads(ens: StackedEnsemble, x: torch.Tensor) -> tuple[torch.Tensor, dict]:
+    y = ens(x)
+    scores = -(y ** 2).sum(-1)
+    cnt_losses(y, scores).sum().backward()
+    return y.detach(), {k: p.grad.clone() for k, p in ens.params().items()}
+
+
+@pytest.mark.parametrize("factory", [lambda: mlp(2, [16, 16], 2), lambda: nn.Sequential(Affine(0.5), nn.Linear(2, 4), nn.Tanh(), nn.Linear(4, 2))])
+def test_fused_vmap_loop_agree(factory) -> None:
+    x = torch.randn(7, 2)
+    results = {b: outputs_and_grads(build(factory, b), x) for b in ("fused", "vmap", "loop")}
+    y0, g0 = results["loop"]
+    for b in ("fused", "vmap"):
+        y, g = results[b]
+        torch.testing.assert_close(y, y0)
+        for k in g0:
+            torch.testing.assert_close(g[k], g0[k])
+
+
+def test_vmap_loop_agree_on_custom_module() -> None:
+    x = torch.randn(5, 2)
+    assert build(Residual, "auto").backend == "vmap"
+    (y1, g1), (y2, g2) = (outputs_and_grads(build(Residual, b), x) for b in ("vmap", "loop"))
+    torch.testing.assert_close(y1, y2)
+    for k in g1:
+        torch.testing.assert_close(g1[k], g2[k])
+
+
+def test_matches_independent_modules_and_inits_differ() -> None:
+    torch.manual_seed(3)
+    nets = [mlp(1, [8], 1) for _ in range(3)]
+    ens = build(lambda: mlp(1, [8], 1), "fused", seed=3)
+    x = torch.randn(4, 1)
+    y = ens(x)
+    for i, net in enumerate(nets):
+        torch.testing.assert_close(y[i], net(x))
+        torch.testing.assert_close(ens.network(i)(x), net(x))
+    assert not torch.equal(y[0], y[1])
+
+
+def test_gradient_isolation_per_network_parameters() -> None:
+    ens = build(lambda: mlp(2, [8], 1), "fused")
+    y = ens(torch.randn(6, 2))
+    losses = cnt_losses(y, torch.randn(3, 6))
+    params = list(ens.params().values())
+    for n in range(3):
+        grads = torch.autograd.grad(losses[n], params, retain_graph=True)
+        others = [m for m in range(3) if m != n]
+        for g in grads:
+            assert torch.all(g[others] == 0)
+        assert any(bool(g[n].abs().sum() > 0) for g in grads)
+
+
+def test_fusable_detection() -> None:
+    assert is_fusable_mlp(mlp(1, [4], 1))
+    assert not is_fusable_mlp(Residual())
+    assert not is_fusable_mlp(nn.Sequential(nn.Linear(1, 2, bias=False)))
+    assert not is_fusable_mlp(nn.Sequential(nn.Linear(1, 2), nn.BatchNorm1d(2)))
+    with pytest.raises(ValueError, match="fused"):
+        StackedEnsemble(Residual, 2, "fused")
+
+
+def test_factory_errors() -> None:
+    with pytest.raises(ValueError, match="nn.Module"):
+        StackedEnsemble(lambda: 3, 2)  # type: ignore[arg-type, return-value]
+    sizes = iter([4, 5])
+    with pytest.raises(ValueError, match="identical"):
+        StackedEnsemble(lambda: mlp(1, [next(sizes)], 1), 2)
+
+
+def test_ensemble_average() -> None:
+    ens = build(lambda: mlp(1, [4], 2), "fused")
+    avg = EnsembleAverage(ens.networks())
+    x = torch.randn(3, 1)
+    torch.testing.assert_close(avg(x), ens(x).mean(0))

@@ -1,0 +1,233 @@
+from pathlib import Path
+
+import pytest
+import torch
+from torch import nn
+
+import cntrain
+from cntrain.core.critic import CriticError
+from cntrain.core.trainer import lr_at
+
+
+def target(x: torch.Tensor) -> torch.Tensor:
+    return torch.sin(3 * x)
+
+
+def critic(x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:  # x: [B, 1], y: [N, B, 1]
+    return -(y - target(x)).abs().sum(-1)
+
+
+def sampler(b: int, g: torch.Generator) -> torch.Tensor:
+    return torch.rand(b, 1, generator=g) * 2 - 1
+
+
+X_VAL = torch.linspace(-1, 1, 257).unsqueeze(1)
+
+
+def make(**kw) -> cntrain.CollaborativeTrainer:
+    args = dict(model=lambda: cntrain.mlp(1, [32, 32], 1), critic=critic, n_networks=3, lr=3e-3,
+                batch_size=64, seed=0, quiet=True)
+    args.update(kw)
+    return cntrain.CollaborativeTrainer(**args)
+
+
+def mae(net: nn.Module) -> float:
+    with torch.no_grad():
+        return float((net(X_VAL) - target(X_VAL)).abs().mean())
+
+
+def test_learns_tiny_task() -> None:
+    net0 = make().ensemble.network(0)
+    start = mae(net0)
+    result = make().fit(sampler, max_steps=1500, val_inputs=X_VAL, eval_every=250, patience=None)
+    assert start > 0.3
+    for net in result.networks:
+        assert mae(net) < 0.08
+    assert len(result.history.step) == 6 and result.history.samples[-1] == 1500 * 64
+    assert result.stop_reason == "max_steps"
+
+
+def test_same_seed_same_numbers_other_seed_differs() -> None:
+    r1 = make().fit(sampler, max_steps=300, val_inputs=X_VAL, eval_every=100)
+    r2 = make().fit(sampler, max_steps=300, val_inputs=X_VAL, eval_every=100)
+    r3 = make(seed=1).fit(sampler, max_steps=300, val_inputs=X_VAL, eval_every=100)
+    assert r1.history.val_score == r2.history.val_score
+    assert r1.history.train_loss == r2.history.train_loss
+    assert r1.history.val_score != r3.history.val_score
+
+
+def _params(t: cntrain.CollaborativeTrainer) -> dict[str, torch.Tensor]:
+    return {k: v.detach().clone() for k, v in t.ensemble.params().items()}
+
+
+@pytest.mark.parametrize("data", ["sampler", "dataset"])
+def test_resume_is_bit_identical(tmp_path: Path, data: str) -> None:
+    """2000 steps straight == 1000 steps, save, new trainer, restore, 1000 more."""
+    inputs = sampler if data == "sampler" else torch.rand(1000, 1) * 2 - 1
+    kw = dict(lr_schedule="cosine", lr_final=1e-4, schedule_steps=2000)
+    fit = dict(val_inputs=X_VAL, eval_every=250, patience=None)
+    straight = make(**kw)
+    done = straight.fit(inputs, max_steps=2000, **fit)
+    first = make(**kw)
+    first.fit(inputs, max_steps=1000, **fit)
+    first.save(tmp_path / "half.pt")
+    second = make(**kw)
+    second.restore(tmp_path / "half.pt")
+    resumed = second.fit(inputs, max_steps=2000, **fit)
+    for k, v in _params(straight).items():
+        assert torch.equal(v, _params(second)[k]), k
+    assert resumed.best_val == done.best_val
+    assert resumed.history.val_score == done.history.val_score
+
+
+def test_save_load_roundtrip(tmp_path: Path) -> None:
+    t = make(selection="best")
+    result = t.fit(sampler, max_steps=200, val_inputs=X_VAL, eval_every=100)
+    t.save(tmp_path / "run.pt")
+    net = cntrain.load(tmp_path / "run.pt")
+    torch.testing.assert_close(net(X_VAL), result.network(X_VAL))
+    assert result.chosen == max(range(3), key=lambda i: result.best_val[i])
+
+
+def test_checkpoint_errors(tmp_path: Path) -> None:
+    with pytest.raises(FileNotFoundError, match="does not exist"):
+        cntrain.load(tmp_path / "nope.pt")
+    t = make()
+    t.fit(sampler, max_steps=10, val_inputs=X_VAL, eval_every=5)
+    t.save(tmp_path / "ok.pt")
+    data = (tmp_path / "ok.pt").read_bytes()
+    (tmp_path / "cut.pt").write_bytes(data[: len(data) // 2])
+    with pytest.raises(ValueError, match="truncated"):
+        cntrain.load(tmp_path / "cut.pt")
+    torch.save({"weights": 1}, tmp_path / "foreign.pt")
+    with pytest.raises(ValueError, match="not a cntrain checkpoint"):
+        cntrain.load(tmp_path / "foreign.pt")
+    with pytest.raises(ValueError, match="other settings"):
+        make(lr=1e-3).restore(tmp_path / "ok.pt")
+    other = cntrain.CollaborativeTrainer(lambda: cntrain.mlp(1, [8], 1), critic, lr=3e-3,
+                                         batch_size=64, quiet=True)
+    with pytest.raises(ValueError, match="architecture"):
+        other.restore(tmp_path / "ok.pt")
+    assert not list(tmp_path.glob(".*.tmp"))  # atomic writes leave no temp files
+
+
+def test_returns_best_validated_parameters() -> None:
+    t = make(lr=3e-2)  # noisy: the last parameters are rarely the best ones
+    r = t.fit(sampler, max_steps=600, val_inputs=X_VAL, eval_every=50, patience=None)
+    for i, net in enumerate(r.networks):
+        assert -mae(net) == pytest.approx(r.best_val[i], rel=1e-5)
+        assert r.best_val[i] == max(row[i] for row in r.history.val_score)
+
+
+def test_patience_stops_on_plateau() -> None:
+    t = make(critic=lambda x, y: torch.zeros(y.shape[:2]))  # nothing can improve
+    r = t.fit(sampler, max_steps=100_000, val_inputs=X_VAL, eval_every=10, patience=3)
+    assert r.stop_reason == "patience" and r.steps == 40
+
+
+def test_collapse_is_reported() -> None:
+    state = {"calls": 0}
+
+    def flipping(x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
+        # honest critic for training and the first validations, then it turns on the networks
+        state["calls"] += 1
+        s = critic(x, y)
+        return s if state["calls"] < 700 else s - 100.0
+
+    t = make(critic=flipping)
+    r = t.fit(sampler, max_steps=1000, val_inputs=X_VAL, eval_every=100, patience=None)
+    assert r.collapses and {"step", "network", "best", "current"} <= set(r.collapses[0])
+
+
+def test_nonfinite_worst_is_counted() -> None:
+    def holes(x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
+        s = critic(x, y)
+        s[0, :2] = float("nan")
+        return s
+
+    r = make(critic=holes, nonfinite="worst").fit(sampler, max_steps=20, val_inputs=X_VAL[:4], eval_every=10)
+    assert r.nonfinite_scores >= 40
+    with pytest.raises(CriticError, match="non-finite"):
+        make(critic=holes).fit(sampler, max_steps=20, val_inputs=X_VAL, eval_every=10)
+
+
+def test_interrupt_saves_checkpoint(tmp_path: Path) -> None:
+    calls = {"n": 0}
+
+    def stops(x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
+        calls["n"] += 1
+        if calls["n"] == 30:
+            raise KeyboardInterrupt
+        return critic(x, y)
+
+    t = make(critic=stops)
+    r = t.fit(sampler, max_steps=1000, val_inputs=X_VAL, eval_every=10, checkpoint_path=tmp_path / "ck.pt")
+    assert r.stop_reason == "interrupted"
+    resumed = make()
+    resumed.restore(tmp_path / "ck.pt")
+    assert resumed.step == t.step > 0
+
+
+@pytest.mark.parametrize(
+    "kw, msg",
+    [({"n_networks": 1}, "n_networks"), ({"lr": 0.0}, "lr"), ({"batch_size": 0}, "batch_size"),
+     ({"lr_schedule": "step"}, "lr_schedule"), ({"selection": "vote"}, "selection"),
+     ({"nonfinite": "skip"}, "nonfinite"), ({"critic": 3}, "critic")],
+)
+def test_bad_config(kw: dict, msg: str) -> None:
+    with pytest.raises(ValueError, match=msg):
+        make(**kw)
+
+
+def test_bad_fit_arguments_and_sampler() -> None:
+    t = make()
+    with pytest.raises(ValueError, match="max_steps"):
+        t.fit(sampler, max_steps=0, val_inputs=X_VAL)
+    with pytest.raises(ValueError, match="val_inputs"):
+        t.fit(sampler, max_steps=10, val_inputs=torch.zeros(0, 1))
+    with pytest.raises(ValueError, match="sampler must return"):
+        t.fit(lambda b, g: torch.zeros(b + 1, 1), max_steps=10, val_inputs=X_VAL)
+    with pytest.raises(ValueError, match="fewer than batch_size"):
+        t.fit(torch.zeros(10, 1), max_steps=10, val_inputs=X_VAL)
+
+
+def test_selection_modes() -> None:
+    r = make(selection="ensemble").fit(sampler, max_steps=50, val_inputs=X_VAL, eval_every=25)
+    assert isinstance(r.network, cntrain.EnsembleAverage)
+    r1 = make(seed=5).fit(sampler, max_steps=20, val_inputs=X_VAL, eval_every=10)
+    r2 = make(seed=5).fit(sampler, max_steps=20, val_inputs=X_VAL, eval_every=10)
+    assert r1.chosen == r2.chosen and r1.network is r1.networks[r1.chosen]
+
+
+def test_critic_gets_no_gradient_and_input_none() -> None:
+    class ModuleCritic(nn.Module):
+        def __init__(self) -> None:
+            super().__init__()
+            self.w = nn.Parameter(torch.ones(1))
+
+        def forward(self, x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
+            return -(y * self.w - target(x)).abs().sum(-1)
+
+    c = ModuleCritic()
+    seen: list[bool] = []
+
+    def sampler_spy(b: int, g: torch.Generator) -> torch.Tensor:
+        x = sampler(b, g)
+        seen.append(x.requires_grad)
+        return x
+
+    make(critic=c).fit(sampler_spy, max_steps=5, val_inputs=X_VAL, eval_every=5)
+    assert c.w.grad is None and seen == [False] * 5
+
+
+def test_lr_schedule() -> None:
+    assert lr_at(0, 100, 1e-3, "constant", 0.0, 0) == 1e-3
+    assert lr_at(0, 100, 1e-3, "cosine", 1e-5, 0) == pytest.approx(1e-3)
+    assert lr_at(100, 100, 1e-3, "cosine", 1e-5, 0) == pytest.approx(1e-5)
+    assert lr_at(50, 100, 1e-3, "cosine", 0.0, 0) == pytest.approx(5e-4)
+    assert lr_at(4, 100, 1e-3, "constant", 0.0, 10) == pytest.approx(5e-4)
+
+
+def test_tensorboard_logging(tmp_path: Path) -> None:
+    make(log_dir=tmp_path / "tb").fit(sampler, max_steps=20, val_inputs=X_VAL, eval_every=10)
+    assert list((tmp_path / "tb").glob("events.out.tfevents.*"))
