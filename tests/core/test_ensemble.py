@@ -31,7 +31,13 @@ def outputs_and_grads(ens: StackedEnsemble, x: torch.Tensor) -> tuple[torch.Tens
     return y.detach(), {k: p.grad.clone() for k, p in ens.params().items()}
 
 
-@pytest.mark.parametrize("factory", [lambda: mlp(2, [16, 16], 2), lambda: nn.Sequential(Affine(0.5), nn.Linear(2, 4), nn.Tanh(), nn.Linear(4, 2))])
+FACTORIES = [
+    lambda: mlp(2, [16, 16], 2),
+    lambda: nn.Sequential(Affine(0.5), nn.Linear(2, 4), nn.Tanh(), nn.Linear(4, 2)),
+]
+
+
+@pytest.mark.parametrize("factory", FACTORIES)
 def test_fused_vmap_loop_agree(factory) -> None:
     x = torch.randn(7, 2)
     results = {b: outputs_and_grads(build(factory, b), x) for b in ("fused", "vmap", "loop")}

@@ -87,7 +87,7 @@ class StackedEnsemble(nn.Module):
             raise ValueError("model factory must build identical architectures on every call")
         if not any(True for _ in members[0].parameters()):
             raise ValueError("model factory built a module with no parameters")
-        params, buffers = stack_module_state(members)  # type: ignore[arg-type]
+        params, buffers = stack_module_state(members)
         self.n_networks = n_networks
         self._names = list(params)
         # Module names may contain dots; keep a name map for nn.Module registration.
@@ -148,11 +148,13 @@ class StackedEnsemble(nn.Module):
 
     def _forward_vmap(self, x: Tensor) -> Tensor:
         def one(p: dict[str, Tensor], b: dict[str, Tensor], inp: Tensor) -> Tensor:
-            return functional_call(self.template, (p, b), (inp,))  # type: ignore[no-any-return]
+            out: Tensor = functional_call(self.template, (p, b), (inp,))
+            return out
 
-        return vmap(one, in_dims=(0, 0, None), randomness="different")(  # type: ignore[no-any-return]
+        y: Tensor = vmap(one, in_dims=(0, 0, None), randomness="different")(
             self.params(), self.buffers_by_name(), x
         )
+        return y
 
     def _forward_loop(self, x: Tensor) -> Tensor:
         params, bufs = self.params(), self.buffers_by_name()
@@ -181,7 +183,8 @@ class StackedEnsemble(nn.Module):
         return [self.network(i) for i in range(self.n_networks)]
 
     def _device(self) -> torch.device:
-        return next(iter(self.stacked.values())).device
+        device: torch.device = next(iter(self.stacked.values())).device
+        return device
 
     def snapshot(self) -> dict[str, Tensor]:
         """Detached copy of every stacked parameter and buffer (for best-so-far tracking)."""

@@ -114,8 +114,9 @@ class CollaborativeTrainer:
         self, model: Callable[[], nn.Module], critic: Callable[[Tensor, Tensor], Tensor],
         n_networks: int = 3, lr: float = 1e-3, batch_size: int = 256, seed: int = 0,
         backend: Backend = "auto", lr_schedule: Schedule = "constant", lr_final: float = 0.0,
-        warmup_steps: int = 0, schedule_steps: int | None = None, nonfinite: NonFinite = "raise", selection: Selection = "random",
-        collapse_fraction: float = 0.5, log_dir: str | Path | None = None, quiet: bool = False,
+        warmup_steps: int = 0, schedule_steps: int | None = None, nonfinite: NonFinite = "raise",
+        selection: Selection = "random", collapse_fraction: float = 0.5,
+        log_dir: str | Path | None = None, quiet: bool = False,
         device: str | torch.device = "cpu",
     ) -> None:
         if not isinstance(n_networks, int) or n_networks < 2:
@@ -291,8 +292,10 @@ class CollaborativeTrainer:
         bar = tqdm(total=max_steps, initial=self.step, disable=self.quiet or not sys.stderr.isatty(),
                    desc="cntrain", unit="step", dynamic_ncols=True)
         stop, t0, wall0 = "max_steps", time.perf_counter(), self.wall_s
+        if patience is not None and self.bad_evals >= patience:
+            stop = "patience"  # a restored run that had already stopped on the plateau
         try:
-            while self.step < max_steps:
+            while self.step < max_steps and stop != "patience":
                 self._step(self._batch(inputs), self.schedule_steps or max_steps)
                 self.wall_s = wall0 + time.perf_counter() - t0
                 bar.update(1)
@@ -386,5 +389,6 @@ class CollaborativeTrainer:
         self.best_mean, self.bad_evals = ck["best_mean"], ck["bad_evals"]
         self.collapses, self.collapsed, self.low_evals = ck["collapses"], ck["collapsed"], ck["low_evals"]
         self.loss_sum, self.loss_count = ck["loss_sum"], ck["loss_count"]
-        self.nonfinite_count, self.data_perm, self.data_pos = ck["nonfinite_count"], ck["data_perm"], ck["data_pos"]
+        self.nonfinite_count = ck["nonfinite_count"]
+        self.data_perm, self.data_pos = ck["data_perm"], ck["data_pos"]
         self.wall_s, self.result = ck["wall_s"], None

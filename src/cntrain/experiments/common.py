@@ -1,0 +1,141 @@
+"""Shared plumbing of the paper experiments: output folders, results files, tables, plots.
+
+Every experiment writes the same layout into its ``--out`` folder:
+
+* ``results.json`` -- ``{"experiment", "budget", "metric", "unit", "rows": {name:
+  {"mean", "std", ...}}, "paper": {...}, "wall_s", "config"}``;
+* ``table.md`` -- our numbers beside the paper's;
+* ``config.json`` -- the full configuration of the run;
+* plots (PNG), ``checkpoints/`` and TensorBoard logs under ``tb/``.
+
+Results files are written at the very end, each atomically, so a failed or
+interrupted run never leaves a ``results.json`` behind.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import shutil
+import statistics
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+from ..core.checkpoint import atomic_write_text
+
+__all__ = ["prepare_out", "to_jsonable", "write_json", "aggregate_seeds", "markdown_table", "plot_curves"]
+
+
+def prepare_out(out: Path, overwrite: bool, resume: bool) -> bool:
+    """Check (before any work) and make the output folder; True if this call created it."""
+    if overwrite and resume:
+        raise ValueError("pass either --overwrite (start again) or --resume (continue), not both")
+    if out.exists() and not out.is_dir():
+        raise ValueError(f"output path {str(out)!r} is a file; choose a folder with --out")
+    if out.exists() and any(out.iterdir()):
+        if overwrite:
+            shutil.rmtree(out)
+        elif not resume:
+            raise ValueError(
+                f"output folder {str(out)!r} already exists; pass --overwrite to replace it, "
+                "--resume to continue it, or another --out"
+            )
+    created = not out.exists()
+    out.mkdir(parents=True, exist_ok=True)
+    return created
+
+
+def to_jsonable(obj: Any) -> Any:
+    if dataclasses.is_dataclass(obj) and not isinstance(obj, type):
+        return {f.name: to_jsonable(getattr(obj, f.name)) for f in dataclasses.fields(obj)}
+    if isinstance(obj, Mapping):
+        return {str(k): to_jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [to_jsonable(v) for v in obj]
+    if isinstance(obj, Path):
+        return str(obj)
+    if isinstance(obj, float) and not math.isfinite(obj):
+        return None
+    return obj
+
+
+def write_json(path: Path, obj: Any) -> None:
+    atomic_write_text(path, json.dumps(to_jsonable(obj), indent=2) + "\n")
+
+
+def aggregate_seeds(per_seed: Sequence[Mapping[str, Mapping[str, float]]]) -> dict[str, dict[str, Any]]:
+    """Rows over seeds: ``mean``/``std`` are averages of the per-seed figures; with
+    several seeds, ``mean_across_seeds``/``std_across_seeds`` describe the spread of
+    the per-seed means, and ``per_seed`` lists them."""
+    rows: dict[str, dict[str, Any]] = {}
+    for name in per_seed[0]:
+        means = [s[name]["mean"] for s in per_seed]
+        row: dict[str, Any] = {
+            "mean": statistics.fmean(means),
+            "std": statistics.fmean(s[name]["std"] for s in per_seed),
+            "seeds": len(per_seed),
+        }
+        for key in per_seed[0][name]:
+            if key not in ("mean", "std"):
+                row[key] = statistics.fmean(float(s[name][key]) for s in per_seed)
+        if len(per_seed) > 1:
+            row["mean_across_seeds"] = statistics.fmean(means)
+            row["std_across_seeds"] = statistics.stdev(means)
+            row["per_seed"] = means
+        rows[name] = row
+    return rows
+
+
+def _fmt(x: float | None, digits: int) -> str:
+    return "—" if x is None else f"{x:.{digits}f}"
+
+
+def markdown_table(
+    title: str, rows: Mapping[str, Mapping[str, Any]], paper: Mapping[str, Mapping[str, float]],
+    labels: Mapping[str, str], unit: str, digits: int = 3, notes: Sequence[str] = (),
+) -> str:
+    """Our mean/std beside the paper's, one line per method (``labels``: key -> shown name)."""
+    multi = any("std_across_seeds" in r for r in rows.values())
+    head = ["method", f"ours mean ({unit})", "ours std"]
+    if multi:
+        head.append("across seeds (mean ± std)")
+    head += ["paper mean", "paper std"]
+    lines = [f"# {title}", "", "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for key, label in labels.items():
+        r, p = rows.get(key), paper.get(key, {})
+        cells = [label, _fmt(r["mean"] if r else None, digits), _fmt(r["std"] if r else None, digits)]
+        if multi:
+            cells.append(f"{r['mean_across_seeds']:.{digits}f} ± {r['std_across_seeds']:.{digits}f}"
+                         if r and "std_across_seeds" in r else "—")
+        cells += [_fmt(p.get("mean"), digits), _fmt(p.get("std"), digits)]
+        lines.append("| " + " | ".join(cells) + " |")
+    lines.append("")
+    lines += [f"- {n}" for n in notes]
+    return "\n".join(lines) + "\n"
+
+
+def plot_curves(
+    path: Path, curves: Mapping[str, tuple[Sequence[float], Sequence[float]]], xlabel: str, ylabel: str,
+    title: str,
+) -> None:
+    """Line plot of ``label -> (x, y)`` saved as PNG."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(7, 4.2), dpi=120)
+    for label, (x, y) in curves.items():
+        ax.plot(x, y, label=label, lw=1.4)
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel(ylabel)
+    ax.set_title(title)
+    ax.grid(alpha=0.3)
+    ax.legend()
+    fig.tight_layout()
+    tmp = path.with_name(f".{path.stem}.tmp.png")
+    fig.savefig(tmp)
+    plt.close(fig)
+    tmp.replace(path)

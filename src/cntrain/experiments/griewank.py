@@ -1,0 +1,229 @@
+"""Griewank experiment: paper Section 4.1, Table 1 and Figure 3.
+
+phi (supervised on f(x)) against CNT's theta_1..3 (critic -|f(x) - g(x)|), same
+architecture (3 x 200 ReLU), same optimiser, same samples.  Reported: mean and std
+of |f(x) - g(x)| over 10,000 test inputs, and -log(MAE) against samples seen.
+
+    cntrain reproduce griewank --budget quick|paper --seeds K --out DIR
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import shutil
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Literal
+
+import torch
+
+from .. import __version__
+from ..baselines.supervised import train_supervised
+from ..core.checkpoint import FORMAT, VERSION, atomic_save, atomic_write_text
+from ..core.trainer import CollaborativeTrainer
+from ..tasks import griewank as task
+from .common import aggregate_seeds, markdown_table, plot_curves, prepare_out, write_json
+
+__all__ = ["GriewankConfig", "PAPER", "config_for", "run"]
+
+Budget = Literal["quick", "paper"]
+
+# Table 1 of the paper: mean absolute error and its standard deviation.
+PAPER = {
+    "phi": {"mean": 0.125, "std": 0.022},
+    "theta1": {"mean": 0.127, "std": 0.026},
+    "theta2": {"mean": 0.131, "std": 0.018},
+    "theta3": {"mean": 0.125, "std": 0.018},
+}
+
+
+@dataclass
+class GriewankConfig:
+    """Griewank reproduction.  Defaults are the ``paper`` budget; ``--budget quick``
+    swaps in the short preset (see ``BUDGETS``) before other flags apply."""
+
+    budget: Budget = "paper"
+    """quick (<= 2 min on 2 CPU cores, `make demo`) or paper (train to the plateau)."""
+    out: Path = Path("runs/griewank")
+    """Output folder for results.json, table.md, curves.png, config.json."""
+    seeds: int = 1
+    """Number of independent seeds (seed, seed+1, ...); reports mean +- std across them."""
+    seed: int = 0
+    """First seed."""
+    overwrite: bool = False
+    """Replace an existing output folder."""
+    resume: bool = False
+    """Continue an interrupted run in the same output folder from its checkpoints."""
+    quiet: bool = False
+    """No progress bars."""
+    hidden: tuple[int, ...] = (200, 200, 200)
+    """Hidden layer widths (paper: three layers of 200 ReLU units)."""
+    n_networks: int = 3
+    """Networks trained together (paper: 3)."""
+    batch_size: int = 256
+    """Samples per step, for phi and CNT alike."""
+    lr: float = 1e-3
+    """Adam learning rate, shared by all networks."""
+    lr_schedule: Literal["constant", "cosine"] = "cosine"
+    """constant (paper) or cosine decay to lr_final over max_steps."""
+    lr_final: float = 1e-5
+    """Final learning rate of the cosine schedule."""
+    warmup_steps: int = 0
+    """Linear learning-rate warm-up steps."""
+    max_steps: int = 200_000
+    """Step cap (samples seen = max_steps * batch_size)."""
+    eval_every: int = 1000
+    """Steps between validations."""
+    patience: int | None = 20
+    """Stop after this many validations without improvement of the mean score (None: never)."""
+    input_scale: float = 1.0 / 600.0
+    """Networks see x * input_scale (x in [-600, 600])."""
+    output_scale: float = 1.0
+    """Networks return output_scale * h + output_shift."""
+    output_shift: float = 0.0
+    """See output_scale."""
+    spread_init: bool = False
+    """Spread first-layer ReLU breakpoints uniformly over the input range."""
+    phi_loss: Literal["l1", "mse"] = "l1"
+    """Supervised loss of phi (l1 matches CNT's mean-absolute-error updates)."""
+    selection: Literal["random", "best", "ensemble"] = "random"
+    """Network kept for inference: random (paper), best (validation) or ensemble average."""
+    n_val: int = 2000
+    """Held-out validation inputs (stopping rule, best-parameter tracking, curves)."""
+    n_test: int = 10_000
+    """Test inputs for the table (paper: 10,000)."""
+
+
+BUDGETS: dict[str, dict[str, Any]] = {
+    "paper": {},
+    "quick": {"max_steps": 8000, "eval_every": 500, "patience": None},
+}
+
+
+def config_for(budget: str, **overrides: Any) -> GriewankConfig:
+    """The preset of ``budget`` with ``overrides`` on top."""
+    if budget not in BUDGETS:
+        raise ValueError(f"unknown budget {budget!r}; choose one of {sorted(BUDGETS)}")
+    fields: dict[str, Any] = {"budget": budget, **BUDGETS[budget], **overrides}
+    return dataclasses.replace(GriewankConfig(), **fields)
+
+
+def validate(cfg: GriewankConfig) -> None:
+    if cfg.budget not in BUDGETS:
+        raise ValueError(f"unknown budget {cfg.budget!r}; choose one of {sorted(BUDGETS)}")
+    checks = [
+        (cfg.seeds >= 1, "--seeds must be >= 1"),
+        (cfg.n_networks >= 2, "--n-networks must be >= 2 (paper: 3)"),
+        (cfg.batch_size >= 1, "--batch-size must be >= 1"),
+        (cfg.lr > 0 and math.isfinite(cfg.lr), "--lr must be a positive number"),
+        (0 <= cfg.lr_final <= cfg.lr, "--lr-final must be in [0, lr]"),
+        (cfg.max_steps >= 1 and cfg.eval_every >= 1, "--max-steps and --eval-every must be >= 1"),
+        (cfg.patience is None or cfg.patience >= 1, "--patience must be >= 1 (or None)"),
+        (len(cfg.hidden) >= 1 and min(cfg.hidden) >= 1, "--hidden needs widths >= 1"),
+        (cfg.input_scale != 0 and cfg.output_scale != 0, "--input-scale/--output-scale must be non-zero"),
+        (cfg.n_val >= 1 and cfg.n_test >= 1, "--n-val and --n-test must be >= 1"),
+    ]
+    for ok, msg in checks:
+        if not ok:
+            raise ValueError(msg)
+
+
+def _factory(cfg: GriewankConfig) -> Any:
+    return lambda: task.make_network(cfg.hidden, cfg.input_scale, cfg.output_scale, cfg.output_shift,
+                                     cfg.spread_init)
+
+
+def _summary(errors: torch.Tensor) -> dict[str, float]:
+    return {"mean": float(errors.mean()), "std": float(errors.std()),
+            "median": float(errors.median()), "max": float(errors.max())}
+
+
+def run_seed(cfg: GriewankConfig, seed: int, out: Path) -> tuple[dict[str, dict[str, float]], dict[str, Any]]:
+    """phi and CNT for one seed: test-set rows and the curves' data."""
+    x_val = task.sample(cfg.n_val, torch.Generator().manual_seed(10_000 + seed))
+    x_test = task.test_inputs(cfg.n_test)
+    sched = dict(lr=cfg.lr, batch_size=cfg.batch_size, seed=seed, lr_schedule=cfg.lr_schedule,
+                 lr_final=cfg.lr_final, warmup_steps=cfg.warmup_steps)
+    stop = dict(max_steps=cfg.max_steps, val_inputs=x_val, eval_every=cfg.eval_every, patience=cfg.patience)
+    ck_dir = out / "checkpoints"
+    phi_path = ck_dir / f"phi_seed{seed}.pt"
+    if cfg.resume and phi_path.exists():
+        saved = torch.load(phi_path, weights_only=False)
+        phi_net, phi_hist, phi_wall = saved["inference"], saved["history"], saved["wall_s"]
+    else:
+        phi = train_supervised(_factory(cfg), task.sample, task.griewank, task.critic, loss=cfg.phi_loss,
+                               quiet=cfg.quiet, **sched, **stop)  # type: ignore[arg-type]
+        phi_net, phi_hist, phi_wall = phi.network, phi.history.to_dict(), phi.wall_s
+        atomic_save({"format": FORMAT, "version": VERSION, "inference": phi_net, "history": phi_hist,
+                     "wall_s": phi_wall, "config": dataclasses.asdict(cfg)}, phi_path)
+    trainer = CollaborativeTrainer(_factory(cfg), task.critic, n_networks=cfg.n_networks,
+                                   selection=cfg.selection, quiet=cfg.quiet,
+                                   log_dir=out / "tb" / f"cnt_seed{seed}", **sched)  # type: ignore[arg-type]
+    cnt_path = ck_dir / f"cnt_seed{seed}.pt"
+    if cfg.resume and cnt_path.exists():
+        trainer.restore(cnt_path)
+    result = trainer.fit(task.sample, checkpoint_path=cnt_path, checkpoint_every=cfg.eval_every * 5,
+                         **stop)  # type: ignore[arg-type]
+    if result.stop_reason == "interrupted":
+        raise KeyboardInterrupt(f"checkpoint saved to {cnt_path}")
+    rows = {"phi": _summary(task.abs_errors(phi_net, x_test))}
+    for i, net in enumerate(result.networks):
+        rows[f"theta{i + 1}"] = _summary(task.abs_errors(net, x_test))
+    if cfg.selection == "ensemble":
+        rows["ensemble_average"] = _summary(task.abs_errors(result.network, x_test))
+    curves = {"phi": (phi_hist["samples"], [-math.log(-s[0]) for s in phi_hist["val_score"]])}
+    h = result.history
+    for i in range(cfg.n_networks):
+        curves[f"theta{i + 1}"] = (h.samples, [-math.log(max(-s[i], 1e-12)) for s in h.val_score])
+    info = {"phi_wall_s": phi_wall, "cnt_wall_s": result.wall_s, "cnt_stop": result.stop_reason,
+            "phi_samples": phi_hist["samples"][-1], "cnt_samples": result.samples_seen,
+            "chosen": f"theta{result.chosen + 1}", "collapses": result.collapses, "curves": curves}
+    return rows, info
+
+
+def run(cfg: GriewankConfig) -> dict[str, Any]:
+    """Run the experiment and write its files into ``cfg.out``; returns results.json's content."""
+    validate(cfg)
+    created = prepare_out(cfg.out, cfg.overwrite, cfg.resume)
+    write_json(cfg.out / "config.json", cfg)
+    t0 = time.perf_counter()
+    per_seed, infos = [], []
+    try:
+        for k in range(cfg.seeds):
+            rows, info = run_seed(cfg, cfg.seed + k, cfg.out)
+            per_seed.append(rows)
+            infos.append(info)
+    except Exception:
+        if created:  # a failed run leaves nothing behind (an interrupted one keeps its checkpoints)
+            shutil.rmtree(cfg.out, ignore_errors=True)
+        raise
+    rows = aggregate_seeds(per_seed)
+    wall = time.perf_counter() - t0
+    ratios = {k: rows[k]["mean"] / rows["phi"]["mean"] for k in rows if k != "phi"}
+    results: dict[str, Any] = {
+        "experiment": "griewank", "budget": cfg.budget, "metric": "absolute error |f(x) - g(x)|",
+        "unit": "f units", "rows": rows, "paper": PAPER, "wall_s": wall, "config": cfg,
+        "cntrain_version": __version__,
+        "runs": [{k: v for k, v in i.items() if k != "curves"} for i in infos],
+        "ratio_to_phi": ratios,
+    }
+    labels = {"phi": "phi (supervised)", **{f"theta{i + 1}": f"theta_{i + 1} (CNT)"
+                                            for i in range(cfg.n_networks)}}
+    notes = [
+        f"budget `{cfg.budget}`, {cfg.seeds} seed(s), {cfg.n_test} test inputs x ~ U[-600, 600]; "
+        f"wall {wall:.0f} s; samples seen per seed: phi {infos[0]['phi_samples']}, "
+        f"CNT {infos[0]['cnt_samples']}.",
+        "ours std = standard deviation of |f(x) - g(x)| over the test inputs; the paper does not "
+        "say what its std is taken over.",
+        "A model that learns the x^2/4000 trend but not the cos ripple scores 2/pi = 0.637.",
+        "Ratios to phi: " + ", ".join(f"{k} {v:.3f}" for k, v in ratios.items()),
+    ]
+    table = markdown_table("Griewank (paper Table 1): mean absolute error", rows, PAPER, labels,
+                           "abs. error", notes=notes)
+    plot_curves(cfg.out / "curves.png", infos[0]["curves"], "samples seen", "-log(validation MAE)",
+                f"Griewank, seed {cfg.seed} (paper Figure 3)")
+    atomic_write_text(cfg.out / "table.md", table)
+    write_json(cfg.out / "results.json", results)
+    return results

@@ -1,0 +1,74 @@
+import json
+from pathlib import Path
+
+import pytest
+import torch
+
+from cntrain.experiments import griewank as exp
+from cntrain.tasks import griewank as task
+
+TINY = dict(hidden=(16, 16), max_steps=120, eval_every=40, n_val=200, n_test=500, quiet=True)
+
+
+def test_writes_results_layout(tmp_path: Path) -> None:
+    cfg = exp.config_for("quick", out=tmp_path / "run", seeds=2, **TINY)
+    results = exp.run(cfg)
+    out = tmp_path / "run"
+    for name in ("results.json", "table.md", "curves.png", "config.json"):
+        assert (out / name).is_file(), name
+    doc = json.loads((out / "results.json").read_text())
+    assert {"experiment", "budget", "metric", "unit", "rows", "paper", "wall_s", "config"} <= set(doc)
+    assert doc["experiment"] == "griewank" and doc["budget"] == "quick"
+    assert set(doc["rows"]) == {"phi", "theta1", "theta2", "theta3"}
+    for row in doc["rows"].values():
+        assert row["mean"] > 0 and row["std"] > 0 and len(row["per_seed"]) == 2
+        assert "mean_across_seeds" in row and "std_across_seeds" in row
+    assert doc["paper"]["phi"] == {"mean": 0.125, "std": 0.022}
+    assert json.loads((out / "config.json").read_text())["hidden"] == [16, 16]
+    table = (out / "table.md").read_text()
+    assert "0.125" in table and "theta_3" in table
+    assert results["rows"]["phi"]["mean"] == doc["rows"]["phi"]["mean"]
+    assert (out / "checkpoints" / "cnt_seed1.pt").is_file()
+
+
+def test_same_seed_same_numbers(tmp_path: Path) -> None:
+    a = exp.run(exp.config_for("quick", out=tmp_path / "a", **TINY))
+    b = exp.run(exp.config_for("quick", out=tmp_path / "b", **TINY))
+    assert a["rows"] == b["rows"]
+
+
+def test_resume_finished_run_gives_same_rows(tmp_path: Path) -> None:
+    a = exp.run(exp.config_for("quick", out=tmp_path / "a", **TINY))
+    b = exp.run(exp.config_for("quick", out=tmp_path / "a", resume=True, **TINY))
+    assert a["rows"] == b["rows"]
+
+
+def test_existing_output_needs_overwrite(tmp_path: Path) -> None:
+    (tmp_path / "run").mkdir()
+    (tmp_path / "run" / "keep.txt").write_text("x")
+    with pytest.raises(ValueError, match="--overwrite"):
+        exp.run(exp.config_for("quick", out=tmp_path / "run", **TINY))
+    assert (tmp_path / "run" / "keep.txt").exists()
+
+
+@pytest.mark.parametrize("bad", [{"n_networks": 1}, {"lr": 0.0}, {"batch_size": 0}, {"seeds": 0},
+                                 {"patience": 0}, {"lr_final": 1.0}])
+def test_bad_config_fails_before_any_work(tmp_path: Path, bad: dict) -> None:
+    with pytest.raises(ValueError):
+        exp.run(exp.config_for("quick", out=tmp_path / "run", **{**TINY, **bad}))
+    assert not (tmp_path / "run").exists()
+
+
+def test_unknown_budget() -> None:
+    with pytest.raises(ValueError, match="unknown budget"):
+        exp.config_for("huge")
+
+
+def test_failing_critic_leaves_no_results(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    def broken(x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
+        return torch.full(y.shape[:2], float("nan"))
+
+    monkeypatch.setattr(task, "critic", broken)
+    with pytest.raises(ValueError, match="non-finite"):
+        exp.run(exp.config_for("quick", out=tmp_path / "run", **TINY))
+    assert not (tmp_path / "run").exists()

@@ -1,0 +1,55 @@
+import json
+from pathlib import Path
+
+import pytest
+
+from cntrain.cli import main
+
+TINY = ["--hidden", "8", "8", "--max-steps", "60", "--eval-every", "30", "--n-val", "100", "--n-test", "200",
+        "--quiet"]
+
+
+def test_reproduce_griewank(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["reproduce", "griewank", "--budget", "quick", "--out", str(tmp_path / "r"), *TINY]) == 0
+    out = capsys.readouterr().out
+    assert "theta_1" in out and "results.json" in out
+    doc = json.loads((tmp_path / "r" / "results.json").read_text())
+    assert doc["config"]["max_steps"] == 60 and doc["budget"] == "quick"
+
+
+@pytest.mark.parametrize(
+    "args, msg",
+    [(["--budget", "huge"], "unknown budget"), (["--lr", "0"], "--lr"), (["--n-networks", "1"], "n-networks"),
+     (["--batch-size", "0"], "batch-size")],
+)
+def test_bad_arguments_exit_2_with_one_line(tmp_path: Path, capsys: pytest.CaptureFixture[str],
+                                            args: list[str], msg: str) -> None:
+    code = main(["reproduce", "griewank", "--out", str(tmp_path / "r"), *TINY, *args])
+    err = capsys.readouterr().err.strip()
+    assert code == 2 and msg in err and "\n" not in err
+    assert not (tmp_path / "r").exists()
+
+
+def test_existing_out_exit_2(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    (tmp_path / "r").mkdir()
+    (tmp_path / "r" / "x").write_text("")
+    assert main(["reproduce", "griewank", "--out", str(tmp_path / "r"), *TINY]) == 2
+    assert "--overwrite" in capsys.readouterr().err
+
+
+def test_unknown_experiment_exits_2() -> None:
+    with pytest.raises(SystemExit) as e:
+        main(["reproduce", "nope"])
+    assert e.value.code == 2
+
+
+def test_bench_step(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["bench", "step", "--widths", "8", "--repeats", "1"]) == 0
+    row = json.loads(capsys.readouterr().out)["rows"][0]
+    assert {"width", "supervised_ms", "cnt_stacked_ms", "cnt_loop_ms", "critic_ms", "ratio_stacked",
+            "ratio_loop"} <= set(row)
+    assert row["width"] == 8 and row["cnt_stacked_ms"] > 0
+
+
+def test_bench_bad_widths(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["bench", "step", "--widths", "a,b"]) == 2
