@@ -23,17 +23,21 @@ from .tasks import griewank as task
 __all__ = ["bench_step", "time_ms"]
 
 
-def time_ms(fn: Callable[[], Any], repeats: int, warmup: int) -> float:
-    """Median wall milliseconds of ``fn()`` over ``repeats`` rounds of 20 calls."""
-    for _ in range(warmup):
-        fn()
-    rounds = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        for _ in range(20):
+def time_ms(fns: dict[str, Callable[[], Any]], repeats: int, warmup: int, calls: int = 20) -> dict[str, float]:
+    """Median wall milliseconds per call of each ``fn``, over ``repeats`` rounds of
+    ``calls`` calls.  Rounds of the different functions are interleaved, so a
+    machine that gets busier or quieter during the run affects all of them alike."""
+    for fn in fns.values():
+        for _ in range(warmup):
             fn()
-        rounds.append((time.perf_counter() - t0) / 20 * 1e3)
-    return statistics.median(rounds)
+    rounds: dict[str, list[float]] = {k: [] for k in fns}
+    for _ in range(repeats):
+        for name, fn in fns.items():
+            t0 = time.perf_counter()
+            for _ in range(calls):
+                fn()
+            rounds[name].append((time.perf_counter() - t0) / calls * 1e3)
+    return {k: statistics.median(v) for k, v in rounds.items()}
 
 
 def _row(width: int, x: torch.Tensor, repeats: int, warmup: int, seed: int) -> dict[str, Any]:
@@ -55,13 +59,16 @@ def _row(width: int, x: torch.Tensor, repeats: int, warmup: int, seed: int) -> d
     stacked = CollaborativeTrainer(factory, task.critic, batch_size=batch, seed=seed, quiet=True)
     loop = CollaborativeTrainer(factory, task.critic, batch_size=batch, seed=seed, backend="loop", quiet=True)
     y3 = stacked.ensemble(x).detach()
-    sup = time_ms(supervised, repeats, warmup)
-    cnt_stacked = time_ms(lambda: stacked._step(x, 10**9), repeats, warmup)
-    cnt_loop = time_ms(lambda: loop._step(x, 10**9), repeats, warmup)
+    ms = time_ms({
+        "supervised_ms": supervised,
+        "cnt_stacked_ms": lambda: stacked._step(x, 10**9),
+        "cnt_loop_ms": lambda: loop._step(x, 10**9),
+        "critic_ms": lambda: call_critic(task.critic, x, y3),
+    }, repeats, warmup)
     return {
-        "width": width, "supervised_ms": sup, "cnt_stacked_ms": cnt_stacked, "cnt_loop_ms": cnt_loop,
-        "critic_ms": time_ms(lambda: call_critic(task.critic, x, y3), repeats, warmup),
-        "ratio_stacked": cnt_stacked / sup, "ratio_loop": cnt_loop / sup,
+        "width": width, **ms,
+        "ratio_stacked": ms["cnt_stacked_ms"] / ms["supervised_ms"],
+        "ratio_loop": ms["cnt_loop_ms"] / ms["supervised_ms"],
         "backend_stacked": stacked.ensemble.backend,
     }
 

@@ -43,5 +43,9 @@ class Affine(nn.Module):
     def forward(self, x: Tensor) -> Tensor:
         return x * self.scale + self.shift
 
+    def grad_from_output(self, out: Tensor) -> float:
+        """Derivative w.r.t. the input (used by the fused backward)."""
+        return self.scale
+
     def extra_repr(self) -> str:
         return f"scale={self.scale}, shift={self.shift}"

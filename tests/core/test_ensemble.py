@@ -105,3 +105,21 @@ def test_ensemble_average() -> None:
     avg = EnsembleAverage(ens.networks())
     x = torch.randn(3, 1)
     torch.testing.assert_close(avg(x), ens(x).mean(0))
+
+
+@pytest.mark.parametrize("act", [nn.ReLU(), nn.Tanh(), nn.Sigmoid(), nn.LeakyReLU(0.1), nn.Hardtanh(-0.5, 0.5)])
+def test_fused_backward_matches_autograd_with_zero_rows_and_input_grad(act: nn.Module) -> None:
+    def factory() -> nn.Module:
+        return nn.Sequential(Affine(2.0, 0.1), nn.Linear(3, 6), act, nn.Linear(6, 6), act, nn.Linear(6, 2))
+
+    fused, loop = build(factory, "fused"), build(factory, "loop")
+    x1 = torch.randn(9, 3, requires_grad=True)
+    x2 = x1.detach().clone().requires_grad_()
+    weights = torch.randn(3, 9, 2)
+    weights[0, :4] = 0  # rows with zero output gradient, unevenly spread over networks
+    weights[2, 5:] = 0
+    (fused(x1) * weights).sum().backward()
+    (loop(x2) * weights).sum().backward()
+    for (k, p), q in zip(fused.params().items(), loop.params().values(), strict=True):
+        torch.testing.assert_close(p.grad, q.grad, msg=k)
+    torch.testing.assert_close(x1.grad, x2.grad)

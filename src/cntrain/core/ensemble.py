@@ -10,9 +10,9 @@ Three ways to run the stack, all giving the same outputs and gradients:
 
 * ``"vmap"``  -- ``torch.func.vmap`` over ``functional_call`` (any module);
 * ``"loop"``  -- a plain Python loop of ``functional_call`` (reference path);
-* ``"fused"`` -- batched matmuls (``torch.baddbmm``) for MLPs, i.e.
-  ``nn.Sequential`` of ``nn.Linear`` and parameter-free element-wise
-  activations; the fast path.
+* ``"fused"`` -- batched matmuls for MLPs (``nn.Sequential`` of ``nn.Linear``
+  and element-wise activations), with a hand-written backward that skips the
+  rows whose output gradient is zero (:mod:`cntrain.core.fused_mlp`); the fast path.
 
 ``backend="auto"`` picks ``"fused"`` when the module is such an MLP and
 ``"vmap"`` otherwise.
@@ -28,33 +28,28 @@ import torch
 from torch import Tensor, nn
 from torch.func import functional_call, stack_module_state, vmap
 
+from .fused_mlp import fused_mlp, supports_fused
+
 __all__ = ["Backend", "StackedEnsemble", "EnsembleAverage", "is_fusable_mlp"]
 
 Backend = Literal["auto", "fused", "vmap", "loop"]
 
-# Element-wise activations the fused path may apply as they are.
-_ELEMENTWISE = (
-    nn.ReLU, nn.Tanh, nn.Sigmoid, nn.GELU, nn.SiLU, nn.ELU, nn.LeakyReLU,
-    nn.Softplus, nn.Identity, nn.Hardtanh,
-)
-
-
 def is_fusable_mlp(module: nn.Module) -> bool:
     """True for ``nn.Sequential`` of ``nn.Linear`` (with bias) and parameter-free
-    element-wise layers (common activations, or any module with
-    ``elementwise = True`` and no parameters, such as :class:`cntrain.nets.Affine`),
-    with no buffers."""
+    element-wise layers whose derivative the fused backward knows (see
+    :func:`cntrain.core.fused_mlp.supports_fused`), with no buffers."""
     if not isinstance(module, nn.Sequential) or len(module) == 0:
         return False
     if any(True for _ in module.buffers()):
         return False
+    linears = [m for m in module if isinstance(m, nn.Linear)]
+    if len({id(m) for m in linears}) != len(linears):
+        return False  # a Linear used twice (tied weights)
     for layer in module:
         if isinstance(layer, nn.Linear):
             if layer.bias is None:
                 return False
-        elif not (isinstance(layer, _ELEMENTWISE) or getattr(layer, "elementwise", False)):
-            return False
-        elif any(True for _ in layer.parameters()):
+        elif not supports_fused(layer):
             return False
     return any(isinstance(layer, nn.Linear) for layer in module)
 
@@ -134,17 +129,15 @@ class StackedEnsemble(nn.Module):
         return self._forward_loop(x)
 
     def _forward_fused(self, x: Tensor) -> Tensor:
-        # x: [B, in] -> h: [N, B, in]; per Linear, h = b + h @ W^T (batched over N).
+        # x: [B, in] -> [N, B, out]; per Linear, h = b + h @ W^T batched over N.
+        if x.dim() != 2:
+            raise ValueError(f"the fused MLP path takes inputs [B, in_features], got {tuple(x.shape)}")
         params = self.params()
-        h = x.unsqueeze(0).expand(self.n_networks, *x.shape)
-        for name, layer in self.template.named_children():
-            if isinstance(layer, nn.Linear):
-                w = params[f"{name}.weight"]  # [N, out, in]
-                b = params[f"{name}.bias"]  # [N, out]
-                h = torch.baddbmm(b.unsqueeze(1), h, w.transpose(1, 2))
-            else:
-                h = layer(h)
-        return h
+        named = [(k, m) for k, m in self.template._modules.items() if m is not None]  # no dedup
+        layers = tuple(m for _, m in named)
+        ordered = [params[f"{name}.{p}"] for name, layer in named
+                   if isinstance(layer, nn.Linear) for p in ("weight", "bias")]
+        return fused_mlp(x, layers, ordered)
 
     def _forward_vmap(self, x: Tensor) -> Tensor:
         def one(p: dict[str, Tensor], b: dict[str, Tensor], inp: Tensor) -> Tensor:
