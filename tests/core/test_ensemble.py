@@ -108,12 +108,13 @@ def test_ensemble_average() -> None:
 
 
 @pytest.mark.parametrize("act", [nn.ReLU(), nn.Tanh(), nn.Sigmoid(), nn.LeakyReLU(0.1), nn.Hardtanh(-0.5, 0.5)])
-def test_fused_backward_matches_autograd_with_zero_rows_and_input_grad(act: nn.Module) -> None:
-    def factory() -> nn.Module:
-        return nn.Sequential(Affine(2.0, 0.1), nn.Linear(3, 6), act, nn.Linear(6, 6), act, nn.Linear(6, 2))
+@pytest.mark.parametrize("d_in", [1, 3])
+def test_fused_backward_matches_autograd_with_zero_rows_and_input_grad(act: nn.Module, d_in: int) -> None:
+    def factory() -> nn.Module:  # the activation module is shared, as users often write it
+        return nn.Sequential(Affine(2.0, 0.1), nn.Linear(d_in, 6), act, nn.Linear(6, 6), act, nn.Linear(6, 2))
 
     fused, loop = build(factory, "fused"), build(factory, "loop")
-    x1 = torch.randn(9, 3, requires_grad=True)
+    x1 = torch.randn(9, d_in, requires_grad=True)
     x2 = x1.detach().clone().requires_grad_()
     weights = torch.randn(3, 9, 2)
     weights[0, :4] = 0  # rows with zero output gradient, unevenly spread over networks
