@@ -231,3 +231,28 @@ def test_lr_schedule() -> None:
 def test_tensorboard_logging(tmp_path: Path) -> None:
     make(log_dir=tmp_path / "tb").fit(sampler, max_steps=20, val_inputs=X_VAL, eval_every=10)
     assert list((tmp_path / "tb").glob("events.out.tfevents.*"))
+
+
+def test_ctrl_c_stops_at_step_boundary_and_resumes_exactly(tmp_path: Path) -> None:
+    import os
+    import signal
+
+    calls = {"n": 0}
+
+    def signalling(x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
+        calls["n"] += 1
+        if calls["n"] == 57:  # a real SIGINT in the middle of a step
+            os.kill(os.getpid(), signal.SIGINT)
+        return critic(x, y)
+
+    fit = dict(val_inputs=X_VAL, eval_every=50, patience=None)
+    t = make(critic=signalling)
+    r = t.fit(sampler, max_steps=200, checkpoint_path=tmp_path / "ck.pt", **fit)
+    assert r.stop_reason == "interrupted" and 0 < t.step < 200
+    resumed = make()
+    resumed.restore(tmp_path / "ck.pt")
+    resumed.fit(sampler, max_steps=200, **fit)
+    straight = make()
+    straight.fit(sampler, max_steps=200, **fit)
+    for k, v in _params(straight).items():
+        assert torch.equal(v, _params(resumed)[k]), k

@@ -19,7 +19,9 @@ are kept and returned.
 from __future__ import annotations
 
 import math
+import signal
 import sys
+import threading
 import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
@@ -294,11 +296,25 @@ class CollaborativeTrainer:
         stop, t0, wall0 = "max_steps", time.perf_counter(), self.wall_s
         if patience is not None and self.bad_evals >= patience:
             stop = "patience"  # a restored run that had already stopped on the plateau
+        # Ctrl-C stops at the next step boundary, so the saved state resumes exactly;
+        # a second Ctrl-C interrupts at once.
+        sigint: list[bool] = []
+
+        def on_sigint(signum: int, frame: object) -> None:
+            if sigint:
+                raise KeyboardInterrupt
+            sigint.append(True)
+
+        main_thread = threading.current_thread() is threading.main_thread()
+        previous = signal.signal(signal.SIGINT, on_sigint) if main_thread else None
         try:
             while self.step < max_steps and stop != "patience":
                 self._step(self._batch(inputs), self.schedule_steps or max_steps)
                 self.wall_s = wall0 + time.perf_counter() - t0
                 bar.update(1)
+                if sigint:
+                    stop = "interrupted"
+                    break
                 if self.step % eval_every == 0 or self.step == max_steps:
                     self._evaluate(val_inputs, writer)
                     bar.set_postfix(val=f"{sum(self.history.val_score[-1]) / self.n:.4g}")
@@ -315,10 +331,14 @@ class CollaborativeTrainer:
             stop = "interrupted"
         finally:
             bar.close()
-        if not self.history.step or self.history.step[-1] != self.step:
-            self._evaluate(val_inputs, writer)  # the last parameters are validated too
-        if writer is not None:
-            writer.close()
+            if main_thread:
+                signal.signal(signal.SIGINT, previous)
+        try:
+            if not self.history.step or self.history.step[-1] != self.step:
+                self._evaluate(val_inputs, writer)  # the last parameters are validated too
+        finally:
+            if writer is not None:
+                writer.close()
         self.result = self._result(stop)
         if checkpoint_path is not None:
             self.save(checkpoint_path)
