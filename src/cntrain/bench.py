@@ -23,7 +23,9 @@ from .tasks import griewank as task
 __all__ = ["bench_step", "time_ms"]
 
 
-def time_ms(fns: dict[str, Callable[[], Any]], repeats: int, warmup: int, calls: int = 20) -> dict[str, float]:
+def time_ms(
+    fns: dict[str, Callable[[], Any]], repeats: int, warmup: int, calls: int = 20
+) -> dict[str, float]:
     """Median wall milliseconds per call of each ``fn``, over ``repeats`` rounds of
     ``calls`` calls.  Rounds of the different functions are interleaved, so a
     machine that gets busier or quieter during the run affects all of them alike."""

@@ -111,7 +111,8 @@ def test_ensemble_average() -> None:
 @pytest.mark.parametrize("d_in", [1, 3])
 def test_fused_backward_matches_autograd_with_zero_rows_and_input_grad(act: nn.Module, d_in: int) -> None:
     def factory() -> nn.Module:  # the activation module is shared, as users often write it
-        return nn.Sequential(Affine(2.0, 0.1), nn.Linear(d_in, 6), act, nn.Linear(6, 6), act, nn.Linear(6, 2))
+        return nn.Sequential(Affine(2.0, 0.1), nn.Linear(d_in, 6), act, nn.Linear(6, 6), act,
+                             nn.Linear(6, 2))
 
     fused, loop = build(factory, "fused"), build(factory, "loop")
     x1 = torch.randn(9, d_in, requires_grad=True)

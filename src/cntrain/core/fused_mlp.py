@@ -38,7 +38,8 @@ def _local_grad(layer: nn.Module, out: Tensor) -> Tensor | float:
         return ((out > layer.min_val) & (out < layer.max_val)).to(out.dtype)
     if isinstance(layer, nn.Identity):
         return 1.0
-    grad: Tensor | float = layer.grad_from_output(out)
+    grad_from_output = getattr(layer, "grad_from_output")
+    grad: Tensor | float = grad_from_output(out)
     return grad
 
 
