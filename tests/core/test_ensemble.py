@@ -107,7 +107,10 @@ def test_ensemble_average() -> None:
     torch.testing.assert_close(avg(x), ens(x).mean(0))
 
 
-@pytest.mark.parametrize("act", [nn.ReLU(), nn.Tanh(), nn.Sigmoid(), nn.LeakyReLU(0.1), nn.Hardtanh(-0.5, 0.5)])
+ACTIVATIONS = [nn.ReLU(), nn.Tanh(), nn.Sigmoid(), nn.LeakyReLU(0.1), nn.Hardtanh(-0.5, 0.5)]
+
+
+@pytest.mark.parametrize("act", ACTIVATIONS)
 @pytest.mark.parametrize("d_in", [1, 3])
 def test_fused_backward_matches_autograd_with_zero_rows_and_input_grad(act: nn.Module, d_in: int) -> None:
     def factory() -> nn.Module:  # the activation module is shared, as users often write it

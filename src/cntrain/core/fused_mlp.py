@@ -15,7 +15,8 @@ with ``elementwise = True`` and a ``grad_from_output(out)`` method.
 
 from __future__ import annotations
 
-from typing import Any
+from collections.abc import Callable
+from typing import Any, cast
 
 import torch
 from torch import Tensor, nn
@@ -38,9 +39,8 @@ def _local_grad(layer: nn.Module, out: Tensor) -> Tensor | float:
         return ((out > layer.min_val) & (out < layer.max_val)).to(out.dtype)
     if isinstance(layer, nn.Identity):
         return 1.0
-    grad_from_output = getattr(layer, "grad_from_output")
-    grad: Tensor | float = grad_from_output(out)
-    return grad
+    grad_from_output = cast(Callable[[Tensor], "Tensor | float"], layer.grad_from_output)
+    return grad_from_output(out)
 
 
 def supports_fused(layer: nn.Module) -> bool:
