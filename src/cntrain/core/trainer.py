@@ -24,7 +24,6 @@ import sys
 import threading
 import time
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any, Literal
 
@@ -36,8 +35,9 @@ from .checkpoint import FORMAT, VERSION, atomic_save, read_checkpoint
 from .critic import NonFinite, call_critic
 from .ensemble import Backend, EnsembleAverage, StackedEnsemble
 from .ranking import cnt_losses
+from .state import FitResult, History, TrainState
 
-__all__ = ["CollaborativeTrainer", "FitResult", "History", "Sampler", "lr_at"]
+__all__ = ["CollaborativeTrainer", "FitResult", "History", "Sampler", "TrainState", "lr_at"]
 
 Sampler = Callable[[int, torch.Generator], Tensor]
 Schedule = Literal["constant", "cosine"]
@@ -54,36 +54,6 @@ def lr_at(step: int, total: int, lr: float, schedule: Schedule, lr_final: float,
     span = max(1, total - warmup)
     frac = min(1.0, (step - warmup) / span)
     return lr_final + 0.5 * (lr - lr_final) * (1.0 + math.cos(math.pi * frac))
-
-
-@dataclass
-class History:
-    """One row per evaluation; ``train_loss`` is the mean since the previous one."""
-
-    step: list[int] = field(default_factory=list)
-    samples: list[int] = field(default_factory=list)
-    train_loss: list[list[float]] = field(default_factory=list)  # [evals][N]
-    val_score: list[list[float]] = field(default_factory=list)  # [evals][N]
-    lr: list[float] = field(default_factory=list)
-    wall_s: list[float] = field(default_factory=list)
-
-    def to_dict(self) -> dict[str, Any]:
-        return asdict(self)
-
-
-@dataclass
-class FitResult:
-    networks: list[nn.Module]  # all N, each at its best validation score
-    chosen: int  # index of the network kept for inference
-    network: nn.Module  # the inference module (networks[chosen], or an average)
-    history: History
-    best_val: list[float]  # [N]
-    stop_reason: str  # max_steps | patience | max_time | interrupted
-    steps: int
-    samples_seen: int
-    wall_s: float
-    collapses: list[dict[str, float]]  # events where a network lost most of its gains
-    nonfinite_scores: int  # critic entries ranked last under nonfinite="worst"
 
 
 class CollaborativeTrainer:
@@ -154,30 +124,22 @@ class CollaborativeTrainer:
         except (RuntimeError, TypeError):  # fused Adam unavailable for this device/dtype
             self.opt = torch.optim.Adam(self.ensemble.parameters(), lr=lr, foreach=True)
         self.gen = torch.Generator().manual_seed(seed)
-        # Training state (all of it goes into checkpoints).
-        self.step = 0
-        self.history = History()
-        self.best_val = [-math.inf] * n_networks
-        self.first_val: list[float] | None = None
-        self.best_params = self.ensemble.snapshot()
-        self.best_mean, self.bad_evals = -math.inf, 0
-        self.collapses: list[dict[str, float]] = []
-        self.collapsed = [False] * n_networks
-        self.low_evals = [0] * n_networks
-        self.loss_sum, self.loss_count = torch.zeros(n_networks), 0
-        self.nonfinite_count = 0
-        self.data_perm: Tensor | None = None
-        self.data_pos = 0
-        self.wall_s = 0.0
+        self.state = TrainState.initial(n_networks, self.ensemble.snapshot())
         self.result: FitResult | None = None
+
+    @property
+    def step(self) -> int:
+        """Training steps taken so far (restored runs included)."""
+        return self.state.step
 
     # -- inputs ------------------------------------------------------------------
     def _batch(self, source: Sampler | Tensor) -> Tensor:
         if isinstance(source, Tensor):  # fixed dataset: epochs of seeded permutations
-            if self.data_perm is None or self.data_pos + self.batch_size > len(self.data_perm):
-                self.data_perm, self.data_pos = torch.randperm(len(source), generator=self.gen), 0
-            idx = self.data_perm[self.data_pos : self.data_pos + self.batch_size]
-            self.data_pos += self.batch_size
+            st = self.state
+            if st.data_perm is None or st.data_pos + self.batch_size > len(st.data_perm):
+                st.data_perm, st.data_pos = torch.randperm(len(source), generator=self.gen), 0
+            idx = st.data_perm[st.data_pos : st.data_pos + self.batch_size]
+            st.data_pos += self.batch_size
             x = source[idx]
         else:
             x = source(self.batch_size, self.gen)
@@ -193,19 +155,19 @@ class CollaborativeTrainer:
 
     # -- one step ----------------------------------------------------------------
     def _step(self, x: Tensor, total: int) -> None:
-        lr = lr_at(self.step, total, self.lr, self.lr_schedule, self.lr_final, self.warmup)
+        lr = lr_at(self.state.step, total, self.lr, self.lr_schedule, self.lr_final, self.warmup)
         for group in self.opt.param_groups:
             group["lr"] = lr
         y = self.ensemble(x)  # [N, B, out]
         scores, n_bad = call_critic(self.critic, x, y, self.nonfinite)  # [N, B]
-        self.nonfinite_count += n_bad
+        self.state.nonfinite_count += n_bad
         losses = cnt_losses(y.flatten(2), scores)  # [N]
         self.opt.zero_grad(set_to_none=True)
         losses.sum().backward()
         self.opt.step()
-        self.loss_sum += losses.detach().cpu()
-        self.loss_count += 1
-        self.step += 1
+        self.state.loss_sum += losses.detach().cpu()
+        self.state.loss_count += 1
+        self.state.step += 1
 
     # -- validation ----------------------------------------------------------------
     @torch.no_grad()
@@ -220,48 +182,48 @@ class CollaborativeTrainer:
 
     def _evaluate(self, val_inputs: Tensor, writer: Any) -> None:
         scores = self.validate(val_inputs)
-        if self.first_val is None:
-            self.first_val = list(scores)
+        if self.state.first_val is None:
+            self.state.first_val = list(scores)
         current = self.ensemble.snapshot()
         for i, s in enumerate(scores):
-            if s > self.best_val[i]:
-                self.best_val[i] = s
+            if s > self.state.best_val[i]:
+                self.state.best_val[i] = s
                 for k, v in current.items():
-                    self.best_params[k][i] = v[i]
+                    self.state.best_params[k][i] = v[i]
             # Collapse: lost more than collapse_fraction of the gain since the first
             # evaluation, on two evaluations in a row (one noisy dip is not a collapse).
-            gain = self.best_val[i] - self.first_val[i]
-            low = gain > 0 and self.best_val[i] - s > self.collapse_fraction * gain
-            self.low_evals[i] = self.low_evals[i] + 1 if low else 0
-            if self.low_evals[i] >= 2 and not self.collapsed[i]:
-                self.collapsed[i] = True
-                event = {"step": float(self.step), "network": float(i),
-                         "best": self.best_val[i], "current": s}
-                self.collapses.append(event)
-                tqdm.write(f"cntrain: network {i} collapsed at step {self.step}: validation "
-                           f"score {s:.4g} vs best {self.best_val[i]:.4g}", file=sys.stderr)
+            gain = self.state.best_val[i] - self.state.first_val[i]
+            low = gain > 0 and self.state.best_val[i] - s > self.collapse_fraction * gain
+            self.state.low_evals[i] = self.state.low_evals[i] + 1 if low else 0
+            if self.state.low_evals[i] >= 2 and not self.state.collapsed[i]:
+                self.state.collapsed[i] = True
+                event = {"step": float(self.state.step), "network": float(i),
+                         "best": self.state.best_val[i], "current": s}
+                self.state.collapses.append(event)
+                tqdm.write(f"cntrain: network {i} collapsed at step {self.state.step}: validation "
+                           f"score {s:.4g} vs best {self.state.best_val[i]:.4g}", file=sys.stderr)
         mean = sum(scores) / len(scores)
-        if mean > self.best_mean:
-            self.best_mean, self.bad_evals = mean, 0
+        if mean > self.state.best_mean:
+            self.state.best_mean, self.state.bad_evals = mean, 0
         else:
-            self.bad_evals += 1
-        train = (self.loss_sum / max(1, self.loss_count)).tolist()
-        self.loss_sum, self.loss_count = torch.zeros(self.n), 0
+            self.state.bad_evals += 1
+        train = (self.state.loss_sum / max(1, self.state.loss_count)).tolist()
+        self.state.loss_sum, self.state.loss_count = torch.zeros(self.n), 0
         lr = self.opt.param_groups[0]["lr"]
-        h = self.history
-        h.step.append(self.step)
-        h.samples.append(self.step * self.batch_size)
+        h = self.state.history
+        h.step.append(self.state.step)
+        h.samples.append(self.state.step * self.batch_size)
         h.train_loss.append(train)
         h.val_score.append(list(scores))
         h.lr.append(lr)
-        h.wall_s.append(self.wall_s)
+        h.wall_s.append(self.state.wall_s)
         if writer is not None:
             for i in range(self.n):
-                writer.add_scalar(f"train/loss_{i}", train[i], self.step)
-                writer.add_scalar(f"eval/score_{i}", scores[i], self.step)
-            writer.add_scalar("eval/mean_score", mean, self.step)
-            writer.add_scalar("train/lr", lr, self.step)
-            writer.add_scalar("train/nonfinite_scores", self.nonfinite_count, self.step)
+                writer.add_scalar(f"train/loss_{i}", train[i], self.state.step)
+                writer.add_scalar(f"eval/score_{i}", scores[i], self.state.step)
+            writer.add_scalar("eval/mean_score", mean, self.state.step)
+            writer.add_scalar("train/lr", lr, self.state.step)
+            writer.add_scalar("train/nonfinite_scores", self.state.nonfinite_count, self.state.step)
 
     # -- the loop --------------------------------------------------------------------
     def fit(
@@ -290,11 +252,11 @@ class CollaborativeTrainer:
         if self.log_dir is not None:
             from torch.utils.tensorboard import SummaryWriter
 
-            writer = SummaryWriter(str(self.log_dir), purge_step=self.step)
-        bar = tqdm(total=max_steps, initial=self.step, disable=self.quiet or not sys.stderr.isatty(),
+            writer = SummaryWriter(str(self.log_dir), purge_step=self.state.step)
+        bar = tqdm(total=max_steps, initial=self.state.step, disable=self.quiet or not sys.stderr.isatty(),
                    desc="cntrain", unit="step", dynamic_ncols=True)
-        stop, t0, wall0 = "max_steps", time.perf_counter(), self.wall_s
-        if patience is not None and self.bad_evals >= patience:
+        stop, t0, wall0 = "max_steps", time.perf_counter(), self.state.wall_s
+        if patience is not None and self.state.bad_evals >= patience:
             stop = "patience"  # a restored run that had already stopped on the plateau
         # Ctrl-C stops at the next step boundary, so the saved state resumes exactly;
         # a second Ctrl-C interrupts at once.
@@ -308,19 +270,19 @@ class CollaborativeTrainer:
         main_thread = threading.current_thread() is threading.main_thread()
         previous = signal.signal(signal.SIGINT, on_sigint) if main_thread else None
         try:
-            while self.step < max_steps and stop != "patience":
+            while self.state.step < max_steps and stop != "patience":
                 self._step(self._batch(inputs), self.schedule_steps or max_steps)
-                self.wall_s = wall0 + time.perf_counter() - t0
+                self.state.wall_s = wall0 + time.perf_counter() - t0
                 bar.update(1)
                 if sigint:
                     stop = "interrupted"
                     break
-                if self.step % eval_every == 0 or self.step == max_steps:
+                if self.state.step % eval_every == 0 or self.state.step == max_steps:
                     self._evaluate(val_inputs, writer)
-                    bar.set_postfix(val=f"{sum(self.history.val_score[-1]) / self.n:.4g}")
-                    if patience is not None and self.bad_evals >= patience:
+                    bar.set_postfix(val=f"{sum(self.state.history.val_score[-1]) / self.n:.4g}")
+                    if patience is not None and self.state.bad_evals >= patience:
                         stop = "patience"
-                if checkpoint_path is not None and checkpoint_every and self.step % checkpoint_every == 0:
+                if checkpoint_path and checkpoint_every and self.state.step % checkpoint_every == 0:
                     self.save(checkpoint_path)
                 if stop == "patience":
                     break
@@ -334,7 +296,7 @@ class CollaborativeTrainer:
             if main_thread:
                 signal.signal(signal.SIGINT, previous)
         try:
-            if not self.history.step or self.history.step[-1] != self.step:
+            if not self.state.history.step or self.state.history.step[-1] != self.state.step:
                 self._evaluate(val_inputs, writer)  # the last parameters are validated too
         finally:
             if writer is not None:
@@ -348,18 +310,18 @@ class CollaborativeTrainer:
         networks = []
         for i in range(self.n):
             net = self.ensemble.network(i)
-            net.load_state_dict({k.removeprefix("buffer:"): v[i] for k, v in self.best_params.items()})
+            net.load_state_dict({k.removeprefix("buffer:"): v[i] for k, v in self.state.best_params.items()})
             networks.append(net)
         if self.selection == "random":  # paper: one network at random (seeded)
             chosen = int(torch.randint(self.n, (1,), generator=torch.Generator().manual_seed(self.seed)))
         else:
-            chosen = max(range(self.n), key=lambda i: self.best_val[i])
+            chosen = max(range(self.n), key=lambda i: self.state.best_val[i])
         network = EnsembleAverage(networks).eval() if self.selection == "ensemble" else networks[chosen]
         return FitResult(
-            networks=networks, chosen=chosen, network=network, history=self.history,
-            best_val=list(self.best_val), stop_reason=stop, steps=self.step,
-            samples_seen=self.step * self.batch_size, wall_s=self.wall_s,
-            collapses=list(self.collapses), nonfinite_scores=self.nonfinite_count,
+            networks=networks, chosen=chosen, network=network, history=self.state.history,
+            best_val=list(self.state.best_val), stop_reason=stop, steps=self.state.step,
+            samples_seen=self.state.step * self.batch_size, wall_s=self.state.wall_s,
+            collapses=list(self.state.collapses), nonfinite_scores=self.state.nonfinite_count,
         )
 
     # -- checkpoints -------------------------------------------------------------------
@@ -377,14 +339,7 @@ class CollaborativeTrainer:
             "format": FORMAT, "version": VERSION, "config": self.config(),
             "ensemble": self.ensemble.state_dict(), "optimizer": self.opt.state_dict(),
             "rng": {"data": self.gen.get_state(), "torch": torch.get_rng_state()},
-            "step": self.step, "history": self.history.to_dict(), "best_val": self.best_val,
-            "first_val": self.first_val, "best_params": self.best_params,
-            "best_mean": self.best_mean, "bad_evals": self.bad_evals,
-            "collapses": self.collapses, "collapsed": self.collapsed, "low_evals": self.low_evals,
-            "loss_sum": self.loss_sum, "loss_count": self.loss_count,
-            "nonfinite_count": self.nonfinite_count, "data_perm": self.data_perm,
-            "data_pos": self.data_pos, "wall_s": self.wall_s,
-            "inference": result.network, "chosen": result.chosen,
+            "state": self.state.to_dict(), "inference": result.network, "chosen": result.chosen,
         }, path)
 
     def restore(self, path: str | Path) -> None:
@@ -404,11 +359,4 @@ class CollaborativeTrainer:
         self.opt.load_state_dict(ck["optimizer"])
         self.gen.set_state(ck["rng"]["data"])
         torch.set_rng_state(ck["rng"]["torch"])
-        self.step, self.history = ck["step"], History(**ck["history"])
-        self.best_val, self.first_val, self.best_params = ck["best_val"], ck["first_val"], ck["best_params"]
-        self.best_mean, self.bad_evals = ck["best_mean"], ck["bad_evals"]
-        self.collapses, self.collapsed, self.low_evals = ck["collapses"], ck["collapsed"], ck["low_evals"]
-        self.loss_sum, self.loss_count = ck["loss_sum"], ck["loss_count"]
-        self.nonfinite_count = ck["nonfinite_count"]
-        self.data_perm, self.data_pos = ck["data_perm"], ck["data_pos"]
-        self.wall_s, self.result = ck["wall_s"], None
+        self.state, self.result = TrainState.from_dict(ck["state"]), None
