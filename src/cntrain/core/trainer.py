@@ -155,19 +155,20 @@ class CollaborativeTrainer:
 
     # -- one step ----------------------------------------------------------------
     def _step(self, x: Tensor, total: int) -> None:
-        lr = lr_at(self.state.step, total, self.lr, self.lr_schedule, self.lr_final, self.warmup)
+        st = self.state
+        lr = lr_at(st.step, total, self.lr, self.lr_schedule, self.lr_final, self.warmup)
         for group in self.opt.param_groups:
             group["lr"] = lr
         y = self.ensemble(x)  # [N, B, out]
         scores, n_bad = call_critic(self.critic, x, y, self.nonfinite)  # [N, B]
-        self.state.nonfinite_count += n_bad
+        st.nonfinite_count += n_bad
         losses = cnt_losses(y.flatten(2), scores)  # [N]
         self.opt.zero_grad(set_to_none=True)
         losses.sum().backward()
         self.opt.step()
-        self.state.loss_sum += losses.detach().cpu()
-        self.state.loss_count += 1
-        self.state.step += 1
+        st.loss_sum += losses.detach().cpu()
+        st.loss_count += 1
+        st.step += 1
 
     # -- validation ----------------------------------------------------------------
     @torch.no_grad()
@@ -181,49 +182,50 @@ class CollaborativeTrainer:
         return (total / len(val_inputs)).tolist()
 
     def _evaluate(self, val_inputs: Tensor, writer: Any) -> None:
+        st = self.state
         scores = self.validate(val_inputs)
-        if self.state.first_val is None:
-            self.state.first_val = list(scores)
+        if st.first_val is None:
+            st.first_val = list(scores)
         current = self.ensemble.snapshot()
         for i, s in enumerate(scores):
-            if s > self.state.best_val[i]:
-                self.state.best_val[i] = s
+            if s > st.best_val[i]:
+                st.best_val[i] = s
                 for k, v in current.items():
-                    self.state.best_params[k][i] = v[i]
+                    st.best_params[k][i] = v[i]
             # Collapse: lost more than collapse_fraction of the gain since the first
             # evaluation, on two evaluations in a row (one noisy dip is not a collapse).
-            gain = self.state.best_val[i] - self.state.first_val[i]
-            low = gain > 0 and self.state.best_val[i] - s > self.collapse_fraction * gain
-            self.state.low_evals[i] = self.state.low_evals[i] + 1 if low else 0
-            if self.state.low_evals[i] >= 2 and not self.state.collapsed[i]:
-                self.state.collapsed[i] = True
-                event = {"step": float(self.state.step), "network": float(i),
-                         "best": self.state.best_val[i], "current": s}
-                self.state.collapses.append(event)
-                tqdm.write(f"cntrain: network {i} collapsed at step {self.state.step}: validation "
-                           f"score {s:.4g} vs best {self.state.best_val[i]:.4g}", file=sys.stderr)
+            gain = st.best_val[i] - st.first_val[i]
+            low = gain > 0 and st.best_val[i] - s > self.collapse_fraction * gain
+            st.low_evals[i] = st.low_evals[i] + 1 if low else 0
+            if st.low_evals[i] >= 2 and not st.collapsed[i]:
+                st.collapsed[i] = True
+                event = {"step": float(st.step), "network": float(i),
+                         "best": st.best_val[i], "current": s}
+                st.collapses.append(event)
+                tqdm.write(f"cntrain: network {i} collapsed at step {st.step}: validation "
+                           f"score {s:.4g} vs best {st.best_val[i]:.4g}", file=sys.stderr)
         mean = sum(scores) / len(scores)
-        if mean > self.state.best_mean:
-            self.state.best_mean, self.state.bad_evals = mean, 0
+        if mean > st.best_mean:
+            st.best_mean, st.bad_evals = mean, 0
         else:
-            self.state.bad_evals += 1
-        train = (self.state.loss_sum / max(1, self.state.loss_count)).tolist()
-        self.state.loss_sum, self.state.loss_count = torch.zeros(self.n), 0
+            st.bad_evals += 1
+        train = (st.loss_sum / max(1, st.loss_count)).tolist()
+        st.loss_sum, st.loss_count = torch.zeros(self.n), 0
         lr = self.opt.param_groups[0]["lr"]
-        h = self.state.history
-        h.step.append(self.state.step)
-        h.samples.append(self.state.step * self.batch_size)
+        h = st.history
+        h.step.append(st.step)
+        h.samples.append(st.step * self.batch_size)
         h.train_loss.append(train)
         h.val_score.append(list(scores))
         h.lr.append(lr)
-        h.wall_s.append(self.state.wall_s)
+        h.wall_s.append(st.wall_s)
         if writer is not None:
             for i in range(self.n):
-                writer.add_scalar(f"train/loss_{i}", train[i], self.state.step)
-                writer.add_scalar(f"eval/score_{i}", scores[i], self.state.step)
-            writer.add_scalar("eval/mean_score", mean, self.state.step)
-            writer.add_scalar("train/lr", lr, self.state.step)
-            writer.add_scalar("train/nonfinite_scores", self.state.nonfinite_count, self.state.step)
+                writer.add_scalar(f"train/loss_{i}", train[i], st.step)
+                writer.add_scalar(f"eval/score_{i}", scores[i], st.step)
+            writer.add_scalar("eval/mean_score", mean, st.step)
+            writer.add_scalar("train/lr", lr, st.step)
+            writer.add_scalar("train/nonfinite_scores", st.nonfinite_count, st.step)
 
     # -- the loop --------------------------------------------------------------------
     def fit(
