@@ -47,3 +47,9 @@ def test_abs_errors_of_exact_model_are_zero() -> None:
             return task.griewank(x)
 
     assert float(task.abs_errors(Exact(), task.test_inputs(100)).max()) == 0.0
+
+
+def test_spread_slope_sets_first_layer_magnitude() -> None:
+    torch.manual_seed(0)
+    net = task.make_network((32,), spread_init=True, spread_slope=50.0)
+    assert torch.all(net[1].weight.abs() == 50.0)

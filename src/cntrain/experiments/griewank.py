@@ -41,8 +41,9 @@ PAPER = {
 
 @dataclass
 class GriewankConfig:
-    """Griewank reproduction.  Defaults are the ``paper`` budget; ``--budget quick``
-    swaps in the short preset (see ``BUDGETS``) before other flags apply."""
+    """Griewank experiment (paper Section 4.1, Table 1); defaults: the paper budget.
+
+    ``--budget quick`` swaps in the short preset (``BUDGETS``) before other flags apply."""
 
     budget: Budget = "paper"
     """quick (<= 2 min on 2 CPU cores, `make demo`) or paper (train to the plateau)."""
@@ -66,7 +67,7 @@ class GriewankConfig:
     """Samples per step, for phi and CNT alike."""
     lr: float = 1e-3
     """Adam learning rate, shared by all networks."""
-    lr_schedule: Literal["constant", "cosine"] = "cosine"
+    lr_schedule: Literal["constant", "cosine"] = "constant"
     """constant (paper) or cosine decay to lr_final over max_steps."""
     lr_final: float = 1e-5
     """Final learning rate of the cosine schedule."""
@@ -86,6 +87,8 @@ class GriewankConfig:
     """See output_scale."""
     spread_init: bool = False
     """Spread first-layer ReLU breakpoints uniformly over the input range."""
+    spread_slope: float | None = None
+    """With spread_init: first-layer weight magnitude (None: nn.Linear's default draw)."""
     phi_loss: Literal["l1", "mse"] = "l1"
     """Supervised loss of phi (l1 matches CNT's mean-absolute-error updates)."""
     selection: Literal["random", "best", "ensemble"] = "random"
@@ -124,6 +127,7 @@ def validate(cfg: GriewankConfig) -> None:
         (len(cfg.hidden) >= 1 and min(cfg.hidden) >= 1, "--hidden needs widths >= 1"),
         (cfg.input_scale != 0 and cfg.output_scale != 0, "--input-scale/--output-scale must be non-zero"),
         (cfg.n_val >= 1 and cfg.n_test >= 1, "--n-val and --n-test must be >= 1"),
+        (cfg.spread_slope is None or cfg.spread_slope > 0, "--spread-slope must be > 0"),
     ]
     for ok, msg in checks:
         if not ok:
@@ -132,7 +136,7 @@ def validate(cfg: GriewankConfig) -> None:
 
 def _factory(cfg: GriewankConfig) -> Any:
     return lambda: task.make_network(cfg.hidden, cfg.input_scale, cfg.output_scale, cfg.output_shift,
-                                     cfg.spread_init)
+                                     cfg.spread_init, cfg.spread_slope)
 
 
 def _summary(errors: torch.Tensor) -> dict[str, float]:

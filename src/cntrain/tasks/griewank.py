@@ -41,12 +41,14 @@ def critic(x: Tensor, y: Tensor) -> Tensor:
 def make_network(
     hidden: Sequence[int] = (200, 200, 200), input_scale: float = 1.0 / 600.0,
     output_scale: float = 1.0, output_shift: float = 0.0, spread_init: bool = False,
+    spread_slope: float | None = None,
 ) -> nn.Sequential:
     """``Affine(input_scale) -> ReLU MLP -> Affine(output_scale, output_shift)``.
 
     ``spread_init`` re-draws the first layer so its ReLU breakpoints ``-b/w`` are
     uniform over the (scaled) input range instead of clustered near 0 (default
-    ``nn.Linear`` init); the weights keep their default magnitude.
+    ``nn.Linear`` init).  The weights keep their default magnitude, or all get
+    magnitude ``spread_slope`` (steep hinges; random signs) when it is given.
     """
     net = mlp(1, hidden, 1)
     if spread_init:
@@ -55,7 +57,8 @@ def make_network(
         with torch.no_grad():
             half = (HIGH - LOW) / 2 * abs(input_scale)
             w = first.weight  # [h, 1]
-            w.copy_(torch.sign(w) * w.abs().clamp_min(0.1))
+            magnitude = w.abs().clamp_min(0.1) if spread_slope is None else torch.full_like(w, spread_slope)
+            w.copy_(torch.sign(w) * magnitude)
             knots = (torch.rand(w.shape[0]) * 2 - 1) * half
             first.bias.copy_(-w.squeeze(1) * knots)
     return nn.Sequential(Affine(input_scale), *net, Affine(output_scale, output_shift))
