@@ -55,6 +55,21 @@ def supports_fused(layer: nn.Module) -> bool:
     )
 
 
+def _mm(a: Tensor, b: Tensor, bias: Tensor | None = None) -> Tensor:
+    """Batched ``a @ b (+ bias)``: ``[N, m, k] @ [N, k, p] -> [N, m, p]``.
+
+    One ``mm`` per network into slices of one output: on CPU this splits each
+    product over all threads, where ``bmm`` splits the N products among them
+    (N = 3 on 2 threads leaves one idle half the time)."""
+    out = torch.empty(a.shape[0], a.shape[1], b.shape[2], dtype=a.dtype, device=a.device)
+    for i in range(a.shape[0]):
+        if bias is None:
+            torch.mm(a[i], b[i], out=out[i])
+        else:
+            torch.addmm(bias[i], a[i], b[i], out=out[i])
+    return out
+
+
 class _FusedMLP(torch.autograd.Function):
     @staticmethod
     def forward(ctx: FunctionCtx, x: Tensor, layers: tuple[nn.Module, ...], *params: Tensor) -> Tensor:
@@ -69,7 +84,7 @@ class _FusedMLP(torch.autograd.Function):
                 if h.shape[-1] == 1:  # an outer product: broadcasting beats a K=1 matmul
                     h = torch.addcmul(b.unsqueeze(1), h, w.transpose(1, 2))
                 else:
-                    h = torch.baddbmm(b.unsqueeze(1), h, w.transpose(1, 2))
+                    h = _mm(h, w.transpose(1, 2), b)
                 k += 2
             else:
                 h = layer(h)
@@ -112,10 +127,10 @@ class _FusedMLP(torch.autograd.Function):
             if isinstance(layer, nn.Linear):
                 k -= 2
                 w = params[k]
-                grads[k] = torch.bmm(g.transpose(1, 2), rows(saved[i]))  # [N, out, in]
+                grads[k] = _mm(g.transpose(1, 2), rows(saved[i]))  # [N, out, in]
                 grads[k + 1] = g.sum(dim=1)  # [N, out]
                 if i > 0 or ctx.needs_input_grad[0]:
-                    g = torch.bmm(g, w)  # [N, C, in]
+                    g = _mm(g, w)  # [N, C, in]
             elif isinstance(layer, nn.ReLU):
                 g = torch.ops.aten.threshold_backward(g, rows(saved[i + 1]), 0.0)
             else:
