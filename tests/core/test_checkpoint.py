@@ -31,3 +31,8 @@ def test_version_mismatch(tmp_path: Path) -> None:
 def test_atomic_text(tmp_path: Path) -> None:
     checkpoint.atomic_write_text(tmp_path / "sub" / "a.txt", "hello")
     assert (tmp_path / "sub" / "a.txt").read_text() == "hello"
+
+
+def test_written_files_are_readable_by_others(tmp_path: Path) -> None:
+    checkpoint.atomic_write_text(tmp_path / "r.json", "{}")
+    assert (tmp_path / "r.json").stat().st_mode & 0o044 == 0o044

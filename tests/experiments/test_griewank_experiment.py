@@ -72,3 +72,11 @@ def test_failing_critic_leaves_no_results(tmp_path: Path, monkeypatch: pytest.Mo
     with pytest.raises(ValueError, match="non-finite"):
         exp.run(exp.config_for("quick", out=tmp_path / "run", **TINY))
     assert not (tmp_path / "run").exists()
+
+
+@pytest.mark.slow
+def test_quick_budget_thetas_within_25_percent_of_phi(tmp_path: Path) -> None:
+    """The issue's quick-budget goal, on the real preset (about a minute on 2 cores)."""
+    results = exp.run(exp.config_for("quick", out=tmp_path / "run", quiet=True))
+    for name, ratio in results["ratio_to_phi"].items():
+        assert ratio <= 1.25, (name, ratio)
