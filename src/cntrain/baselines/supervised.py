@@ -13,6 +13,7 @@ import sys
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Literal
 
 import torch
@@ -44,9 +45,10 @@ def train_supervised(
     loss: Loss = "l1", lr: float = 1e-3, batch_size: int = 256, seed: int = 0,
     lr_schedule: Schedule = "constant", lr_final: float = 0.0, warmup_steps: int = 0,
     schedule_steps: int | None = None, eval_every: int = 250, patience: int | None = 10,
-    max_time_s: float | None = None, quiet: bool = False,
+    max_time_s: float | None = None, quiet: bool = False, log_dir: str | Path | None = None,
 ) -> SupervisedResult:
-    """Train one ``model()`` on ``(x, label(x))``; ``label: [B, in] -> [B, out]``."""
+    """Train one ``model()`` on ``(x, label(x))``; ``label: [B, in] -> [B, out]``.
+    ``log_dir``: TensorBoard folder for ``train/loss`` and ``eval/score``."""
     if loss not in ("l1", "mse"):
         raise ValueError(f"loss must be 'l1' or 'mse', got {loss!r}")
     if max_steps < 1 or eval_every < 1 or batch_size < 1 or not lr > 0:
@@ -59,6 +61,11 @@ def train_supervised(
     gen = torch.Generator().manual_seed(seed)
     history, best_val, best_state = History(), -math.inf, {k: v.clone() for k, v in net.state_dict().items()}
     best_mean, bad, loss_sum, n_loss, stop = -math.inf, 0, 0.0, 0, "max_steps"
+    writer = None
+    if log_dir is not None:
+        from torch.utils.tensorboard import SummaryWriter
+
+        writer = SummaryWriter(str(log_dir))
     t0 = time.perf_counter()
     bar = tqdm(total=max_steps, disable=quiet or not sys.stderr.isatty(), desc="phi", unit="step")
     step = 0
@@ -89,6 +96,9 @@ def train_supervised(
             history.val_score.append([score])
             history.lr.append(opt.param_groups[0]["lr"])
             history.wall_s.append(time.perf_counter() - t0)
+            if writer is not None:
+                writer.add_scalar("train/loss", loss_sum / n_loss, step)
+                writer.add_scalar("eval/score", score, step)
             loss_sum, n_loss = 0.0, 0
             if patience is not None and bad >= patience:
                 stop = "patience"
@@ -97,6 +107,8 @@ def train_supervised(
             stop = "max_time"
             break
     bar.close()
+    if writer is not None:
+        writer.close()
     net.load_state_dict(best_state)
     return SupervisedResult(network=net.eval(), history=history, best_val=best_val, stop_reason=stop,
                             steps=step, samples_seen=step * batch_size, wall_s=time.perf_counter() - t0)

@@ -158,7 +158,8 @@ def run_seed(cfg: GriewankConfig, seed: int, out: Path) -> tuple[dict[str, dict[
         phi_net, phi_hist, phi_wall = saved["inference"], saved["history"], saved["wall_s"]
     else:
         phi = train_supervised(_factory(cfg), task.sample, task.griewank, task.critic, loss=cfg.phi_loss,
-                               quiet=cfg.quiet, **sched, **stop)  # type: ignore[arg-type]
+                               quiet=cfg.quiet, log_dir=out / "tb" / f"phi_seed{seed}",
+                               **sched, **stop)  # type: ignore[arg-type]
         phi_net, phi_hist, phi_wall = phi.network, phi.history.to_dict(), phi.wall_s
         atomic_save({"format": FORMAT, "version": VERSION, "inference": phi_net, "history": phi_hist,
                      "wall_s": phi_wall, "config": dataclasses.asdict(cfg)}, phi_path)
