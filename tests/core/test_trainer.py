@@ -256,3 +256,15 @@ def test_ctrl_c_stops_at_step_boundary_and_resumes_exactly(tmp_path: Path) -> No
     straight.fit(sampler, max_steps=200, **fit)
     for k, v in _params(straight).items():
         assert torch.equal(v, _params(resumed)[k]), k
+
+
+def test_noise_after_a_tiny_gain_is_not_a_collapse() -> None:
+    # validation scores wobble by 3% around -0.63 right from the start (as on Griewank)
+    wobble = iter([0.0, 0.02, -0.015, -0.02, 0.01, -0.02, -0.02, 0.0, 0.0, 0.0] * 10)
+
+    def noisy(x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
+        s = torch.full(y.shape[:2], -0.63)
+        return s + next(wobble) if len(x) == len(X_VAL) else s  # wobble on validation calls
+
+    r = make(critic=noisy).fit(sampler, max_steps=200, val_inputs=X_VAL, eval_every=20, patience=None)
+    assert r.collapses == []

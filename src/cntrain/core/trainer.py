@@ -74,9 +74,10 @@ class CollaborativeTrainer:
         nonfinite: "raise" on NaN/inf scores, or "worst" to rank them last.
         selection: network kept for inference: random (paper), best (validation) or
             ensemble (output average of all N; the paper's future work).
-        collapse_fraction: a network whose validation score loses more than this
-            fraction of its gain (first evaluation -> best) on two evaluations in a
-            row is reported as collapsed (logged and listed in the result).
+        collapse_fraction: a network whose validation score falls below its best by
+            more than this fraction of ``max(gain, |best|)`` (gain: first evaluation
+            -> best) on two evaluations in a row is reported as collapsed (logged and
+            listed in the result).
         log_dir: TensorBoard folder (None = no TensorBoard).
         quiet: no progress bar.
         device: torch device for networks and inputs.
@@ -192,10 +193,11 @@ class CollaborativeTrainer:
                 st.best_val[i] = s
                 for k, v in current.items():
                     st.best_params[k][i] = v[i]
-            # Collapse: lost more than collapse_fraction of the gain since the first
-            # evaluation, on two evaluations in a row (one noisy dip is not a collapse).
-            gain = st.best_val[i] - st.first_val[i]
-            low = gain > 0 and st.best_val[i] - s > self.collapse_fraction * gain
+            # Collapse: fell far below the best -- by more than collapse_fraction of
+            # max(gain since the first evaluation, |best|) -- on two evaluations in a
+            # row (one noisy dip is not a collapse; nor is noise after a tiny gain).
+            scale = max(st.best_val[i] - st.first_val[i], abs(st.best_val[i]))
+            low = scale > 0 and st.best_val[i] - s > self.collapse_fraction * scale
             st.low_evals[i] = st.low_evals[i] + 1 if low else 0
             if st.low_evals[i] >= 2 and not st.collapsed[i]:
                 st.collapsed[i] = True
