@@ -80,3 +80,11 @@ def test_quick_budget_thetas_within_25_percent_of_phi(tmp_path: Path) -> None:
     results = exp.run(exp.config_for("quick", out=tmp_path / "run", quiet=True))
     for name, ratio in results["ratio_to_phi"].items():
         assert ratio <= 1.25, (name, ratio)
+
+
+def test_phi_sees_the_same_samples_as_cnt_when_cnt_stops_on_the_plateau(tmp_path: Path) -> None:
+    cfg = exp.config_for("paper", out=tmp_path / "run", **{**TINY, "max_steps": 5000, "eval_every": 20},
+                         patience=2)
+    run = exp.run(cfg)["runs"][0]
+    assert run["cnt_stop"] == "patience" and run["cnt_samples"] < 5000 * 256
+    assert run["phi_samples"] == run["cnt_samples"]

@@ -145,13 +145,25 @@ def _summary(errors: torch.Tensor) -> dict[str, float]:
 
 
 def run_seed(cfg: GriewankConfig, seed: int, out: Path) -> tuple[dict[str, dict[str, float]], dict[str, Any]]:
-    """phi and CNT for one seed: test-set rows and the curves' data."""
+    """CNT, then phi on exactly the same batches: test-set rows and the curves' data.
+
+    CNT stops by the configured rule (the plateau rule at the paper budget); phi then
+    trains for the same number of steps, so both see the same samples (paper 4.1)."""
     x_val = task.sample(cfg.n_val, torch.Generator().manual_seed(10_000 + seed))
     x_test = task.test_inputs(cfg.n_test)
     sched = dict(lr=cfg.lr, batch_size=cfg.batch_size, seed=seed, lr_schedule=cfg.lr_schedule,
                  lr_final=cfg.lr_final, warmup_steps=cfg.warmup_steps)
-    stop = dict(max_steps=cfg.max_steps, val_inputs=x_val, eval_every=cfg.eval_every, patience=cfg.patience)
     ck_dir = out / "checkpoints"
+    trainer = CollaborativeTrainer(_factory(cfg), task.critic, n_networks=cfg.n_networks,
+                                   selection=cfg.selection, quiet=cfg.quiet, schedule_steps=cfg.max_steps,
+                                   log_dir=out / "tb" / f"cnt_seed{seed}", **sched)  # type: ignore[arg-type]
+    cnt_path = ck_dir / f"cnt_seed{seed}.pt"
+    if cfg.resume and cnt_path.exists():
+        trainer.restore(cnt_path)
+    result = trainer.fit(task.sample, max_steps=cfg.max_steps, val_inputs=x_val, eval_every=cfg.eval_every,
+                         patience=cfg.patience, checkpoint_path=cnt_path, checkpoint_every=cfg.eval_every * 5)
+    if result.stop_reason == "interrupted":
+        raise KeyboardInterrupt(f"checkpoint saved to {cnt_path}")
     phi_path = ck_dir / f"phi_seed{seed}.pt"
     if cfg.resume and phi_path.exists():
         saved = torch.load(phi_path, weights_only=False)
@@ -159,20 +171,11 @@ def run_seed(cfg: GriewankConfig, seed: int, out: Path) -> tuple[dict[str, dict[
     else:
         phi = train_supervised(_factory(cfg), task.sample, task.griewank, task.critic, loss=cfg.phi_loss,
                                quiet=cfg.quiet, log_dir=out / "tb" / f"phi_seed{seed}",
-                               **sched, **stop)  # type: ignore[arg-type]
+                               max_steps=result.steps, schedule_steps=cfg.max_steps, val_inputs=x_val,
+                               eval_every=cfg.eval_every, patience=None, **sched)  # type: ignore[arg-type]
         phi_net, phi_hist, phi_wall = phi.network, phi.history.to_dict(), phi.wall_s
         atomic_save({"format": FORMAT, "version": VERSION, "inference": phi_net, "history": phi_hist,
                      "wall_s": phi_wall, "config": dataclasses.asdict(cfg)}, phi_path)
-    trainer = CollaborativeTrainer(_factory(cfg), task.critic, n_networks=cfg.n_networks,
-                                   selection=cfg.selection, quiet=cfg.quiet,
-                                   log_dir=out / "tb" / f"cnt_seed{seed}", **sched)  # type: ignore[arg-type]
-    cnt_path = ck_dir / f"cnt_seed{seed}.pt"
-    if cfg.resume and cnt_path.exists():
-        trainer.restore(cnt_path)
-    result = trainer.fit(task.sample, checkpoint_path=cnt_path, checkpoint_every=cfg.eval_every * 5,
-                         **stop)  # type: ignore[arg-type]
-    if result.stop_reason == "interrupted":
-        raise KeyboardInterrupt(f"checkpoint saved to {cnt_path}")
     rows = {"phi": _summary(task.abs_errors(phi_net, x_test))}
     for i, net in enumerate(result.networks):
         rows[f"theta{i + 1}"] = _summary(task.abs_errors(net, x_test))
