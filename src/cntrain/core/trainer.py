@@ -293,16 +293,14 @@ class CollaborativeTrainer:
                 if max_time_s is not None and time.perf_counter() - t0 >= max_time_s:
                     stop = "max_time"
                     break
+            if not self.state.history.step or self.state.history.step[-1] != self.state.step:
+                self._evaluate(val_inputs, writer)  # the last parameters are validated too
         except KeyboardInterrupt:
             stop = "interrupted"
         finally:
             bar.close()
             if main_thread:
                 signal.signal(signal.SIGINT, previous)
-        try:
-            if not self.state.history.step or self.state.history.step[-1] != self.state.step:
-                self._evaluate(val_inputs, writer)  # the last parameters are validated too
-        finally:
             if writer is not None:
                 writer.close()
         self.result = self._result(stop)
