@@ -118,9 +118,9 @@ def markdown_table(
 
 def plot_curves(
     path: Path, curves: Mapping[str, tuple[Sequence[float], Sequence[float]]], xlabel: str, ylabel: str,
-    title: str,
+    title: str, references: Mapping[str, float] | None = None,
 ) -> None:
-    """Line plot of ``label -> (x, y)`` saved as PNG."""
+    """Line plot of ``label -> (x, y)`` saved as PNG; ``references``: labelled dashed levels."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -129,6 +129,8 @@ def plot_curves(
     fig, ax = plt.subplots(figsize=(7, 4.2), dpi=120)
     for label, (x, y) in curves.items():
         ax.plot(x, y, label=label, lw=1.4)
+    for (label, level), color in zip((references or {}).items(), ("0.35", "0.6", "0.8"), strict=False):
+        ax.axhline(level, ls="--", lw=1, color=color, label=label)
     ax.set_xlabel(xlabel)
     ax.set_ylabel(ylabel)
     ax.set_title(title)

@@ -231,7 +231,9 @@ def run(cfg: GriewankConfig) -> dict[str, Any]:
     table = markdown_table("Griewank (paper Table 1): mean absolute error", rows, PAPER, labels,
                            "abs. error", notes=notes)
     plot_curves(cfg.out / "curves.png", infos[0]["curves"], "samples seen", "-log(validation MAE)",
-                f"Griewank, seed {cfg.seed} (paper Figure 3)")
+                f"Griewank, seed {cfg.seed} (paper Figure 3)",
+                references={"paper phi (MAE 0.125)": -math.log(PAPER["phi"]["mean"]),
+                            "trend only, no ripple (MAE 2/pi)": -math.log(task.mean_abs_ripple())})
     atomic_write_text(cfg.out / "table.md", table)
     write_json(cfg.out / "results.json", results)
     return results
