@@ -97,6 +97,11 @@ class StackedEnsemble(nn.Module):
         object.__setattr__(self, "template", copy.deepcopy(members[0]).to("meta"))
         self.template: nn.Module
         self._fusable = is_fusable_mlp(members[0])
+        # Fused path: the layers in order (shared modules repeated) and their parameter keys.
+        named = [(k, m) for k, m in self.template._modules.items() if m is not None]
+        self._fused_layers = tuple(m for _, m in named)
+        self._fused_keys = [f"{name}__{p}" for name, layer in named
+                            if isinstance(layer, nn.Linear) for p in ("weight", "bias")]
         self.backend: Backend = "auto"
         self.set_backend(backend)
 
@@ -132,12 +137,7 @@ class StackedEnsemble(nn.Module):
         # x: [B, in] -> [N, B, out]; per Linear, h = b + h @ W^T batched over N.
         if x.dim() != 2:
             raise ValueError(f"the fused MLP path takes inputs [B, in_features], got {tuple(x.shape)}")
-        params = self.params()
-        named = [(k, m) for k, m in self.template._modules.items() if m is not None]  # no dedup
-        layers = tuple(m for _, m in named)
-        ordered = [params[f"{name}.{p}"] for name, layer in named
-                   if isinstance(layer, nn.Linear) for p in ("weight", "bias")]
-        return fused_mlp(x, layers, ordered)
+        return fused_mlp(x, self._fused_layers, [self.stacked[k] for k in self._fused_keys])
 
     def _forward_vmap(self, x: Tensor) -> Tensor:
         def one(p: dict[str, Tensor], b: dict[str, Tensor], inp: Tensor) -> Tensor:
