@@ -64,12 +64,30 @@ def test_unknown_budget() -> None:
         exp.config_for("huge")
 
 
-def test_failing_critic_leaves_no_results(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    def broken(x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
-        return torch.full(y.shape[:2], float("nan"))
+def _nan_critic(x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
+    return torch.full(y.shape[:2], float("nan"))
 
-    monkeypatch.setattr(task, "critic", broken)
-    with pytest.raises(ValueError, match="non-finite"):
+
+def _raising_critic(x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
+    raise RuntimeError("simulator crashed")
+
+
+def _flat_critic(x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
+    return y.sum(dim=(0, 2))  # [B] instead of [N, B]
+
+
+def _short_sampler(b: int, g: torch.Generator) -> torch.Tensor:
+    return torch.zeros(b - 1, 1)
+
+
+@pytest.mark.parametrize("name, fake, msg", [
+    ("critic", _nan_critic, "non-finite"), ("critic", _raising_critic, "simulator crashed"),
+    ("critic", _flat_critic, "shape"), ("sample", _short_sampler, "sampler must return"),
+])
+def test_failing_user_code_leaves_no_results(tmp_path: Path, monkeypatch: pytest.MonkeyPatch, name: str,
+                                             fake: object, msg: str) -> None:
+    monkeypatch.setattr(task, name, fake)
+    with pytest.raises(ValueError, match=msg):
         exp.run(exp.config_for("quick", out=tmp_path / "run", **TINY))
     assert not (tmp_path / "run").exists()
 
