@@ -1,0 +1,111 @@
+"""Inverted pendulum (paper Section 4.3): batched torch dynamics of gymnasium's Pendulum-v1.
+
+State ``(th, thdot)``; observation ``(cos th, sin th, thdot)``.  One step, as in
+gymnasium's ``Pendulum-v1`` (verified against it step by step in the tests)::
+
+    u       = clip(u, -max_torque, max_torque)
+    reward  = -(angle_normalize(th)^2 + 0.1 * thdot^2 + 0.001 * u^2)   # state before the step
+    thdot'  = clip(thdot + (3 g / (2 l) sin th + 3 / (m l^2) u) dt, -max_speed, max_speed)
+    th'     = th + thdot' dt
+
+Old gym's ``Pendulum-v0`` advanced the angle with the *unclipped* velocity and
+clipped it afterwards (``order="v0"``).  Everything is batched over any leading
+shape, so the CNT critic scores ``[N, B]`` action sequences in one call.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Literal
+
+import torch
+from torch import Tensor
+
+__all__ = ["PendulumDynamics", "angle_normalize", "obs_to_state", "state_to_obs", "step", "rollout",
+           "make_critic", "sample_states"]
+
+
+@dataclass(frozen=True)
+class PendulumDynamics:
+    """Constants of gymnasium's Pendulum-v1."""
+
+    g: float = 10.0
+    """Gravity (m/s^2)."""
+    m: float = 1.0
+    """Mass (kg)."""
+    length: float = 1.0
+    """Length (m)."""
+    dt: float = 0.05
+    """Time step (s)."""
+    max_speed: float = 8.0
+    """Angular velocity limit (rad/s)."""
+    max_torque: float = 2.0
+    """Torque limit (N m)."""
+    order: Literal["v1", "v0"] = "v1"
+    """v1: clip the velocity, then advance the angle; v0 (old gym): advance, then clip."""
+
+
+def angle_normalize(th: Tensor) -> Tensor:
+    """Angle wrapped into [-pi, pi)."""
+    return torch.remainder(th + math.pi, 2 * math.pi) - math.pi
+
+
+def obs_to_state(obs: Tensor) -> tuple[Tensor, Tensor]:
+    """``[..., 3] (cos, sin, thdot) -> (th [...], thdot [...])``."""
+    return torch.atan2(obs[..., 1], obs[..., 0]), obs[..., 2]
+
+
+def state_to_obs(th: Tensor, thdot: Tensor) -> Tensor:
+    """``(th [...], thdot [...]) -> [..., 3]``."""
+    return torch.stack([torch.cos(th), torch.sin(th), thdot], dim=-1)
+
+
+def step(th: Tensor, thdot: Tensor, u: Tensor, dyn: PendulumDynamics = PendulumDynamics()
+         ) -> tuple[Tensor, Tensor, Tensor]:
+    """One step for any batch shape: ``(th, thdot, u) -> (th', thdot', reward)``."""
+    u = u.clamp(-dyn.max_torque, dyn.max_torque)
+    reward = -(angle_normalize(th) ** 2 + 0.1 * thdot**2 + 0.001 * u**2)
+    accel = 3 * dyn.g / (2 * dyn.length) * torch.sin(th) + 3.0 / (dyn.m * dyn.length**2) * u
+    new_thdot = thdot + accel * dyn.dt
+    if dyn.order == "v1":
+        new_thdot = new_thdot.clamp(-dyn.max_speed, dyn.max_speed)
+        new_th = th + new_thdot * dyn.dt
+    else:
+        new_th = th + new_thdot * dyn.dt
+        new_thdot = new_thdot.clamp(-dyn.max_speed, dyn.max_speed)
+    return new_th, new_thdot, reward
+
+
+def rollout(obs: Tensor, actions: Tensor, dyn: PendulumDynamics = PendulumDynamics()
+            ) -> tuple[Tensor, Tensor, Tensor]:
+    """Apply ``actions: [..., B, H]`` from ``obs: [B, 3]`` (broadcast over leading dims).
+
+    Returns ``(returns [..., B], th [..., B], thdot [..., B])``: the summed rewards
+    of the H steps and the state after them."""
+    th, thdot = obs_to_state(obs)
+    th = th.expand(actions.shape[:-1])
+    thdot = thdot.expand(actions.shape[:-1])
+    total = torch.zeros_like(th)
+    for k in range(actions.shape[-1]):
+        th, thdot, r = step(th, thdot, actions[..., k], dyn)
+        total = total + r
+    return total, th, thdot
+
+
+def make_critic(dyn: PendulumDynamics = PendulumDynamics()) -> Callable[[Tensor, Tensor], Tensor]:
+    """CNT critic: the summed reward of each network's torque sequence from the
+    input state: ``x: [B, 3]``, ``y: [N, B, H] -> [N, B]`` (paper Section 4.3)."""
+
+    def pendulum_return(x: Tensor, y: Tensor) -> Tensor:
+        return rollout(x, y, dyn)[0]
+
+    return pendulum_return
+
+
+def sample_states(batch_size: int, generator: torch.Generator, max_angle: float = math.pi,
+                  max_speed: float = 8.0) -> Tensor:
+    """Observations ``[B, 3]`` with th ~ U(-max_angle, max_angle), thdot ~ U(-max_speed, max_speed)."""
+    u = torch.rand(batch_size, 2, generator=generator, dtype=torch.float64) * 2 - 1
+    return state_to_obs(u[:, 0] * max_angle, u[:, 1] * max_speed).float()

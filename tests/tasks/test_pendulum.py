@@ -1,0 +1,68 @@
+import math
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch
+
+from cntrain.tasks import pendulum as pend
+
+
+def test_matches_gymnasium_step_by_step_with_clipping() -> None:
+    env = gym.make("Pendulum-v1").unwrapped
+    env.reset(seed=0)
+    rng = np.random.default_rng(0)
+    for _ in range(300):
+        th, thdot = rng.uniform(-2 * math.pi, 2 * math.pi), rng.uniform(-9, 9)  # beyond the limits too
+        u = rng.uniform(-4, 4)  # torques beyond +-2 exercise the clip
+        env.state = np.array([th, thdot])
+        _, reward, *_ = env.step(np.array([u], dtype=np.float32))
+        new_th, new_thdot, r = pend.step(torch.tensor(th, dtype=torch.float64),
+                                         torch.tensor(thdot, dtype=torch.float64),
+                                         torch.tensor(float(np.float32(u)), dtype=torch.float64))
+        assert float(new_th) == pytest.approx(env.state[0], abs=1e-5)
+        assert float(new_thdot) == pytest.approx(env.state[1], abs=1e-5)
+        assert float(r) == pytest.approx(reward, abs=1e-5)
+
+
+def test_rollout_sum_matches_gymnasium_episode() -> None:
+    env = gym.make("Pendulum-v1")
+    obs, _ = env.reset(seed=3)
+    start = torch.tensor(obs, dtype=torch.float64).unsqueeze(0)  # [1, 3]
+    actions = np.random.default_rng(1).uniform(-2, 2, size=25).astype(np.float32)
+    total = sum(float(env.step(np.array([a]))[1]) for a in actions)
+    ret, _, thdot = pend.rollout(start, torch.tensor(actions, dtype=torch.float64).view(1, 1, 25))
+    assert float(ret[0, 0]) == pytest.approx(total, abs=1e-4)  # the observation is float32
+    assert float(thdot[0, 0]) == pytest.approx(float(env.unwrapped.state[1]), abs=1e-4)
+
+
+def test_v0_order_advances_with_unclipped_speed() -> None:
+    th, thdot, u = torch.tensor(math.pi / 2), torch.tensor(7.9), torch.tensor(2.0)
+    # accel = 15 sin(pi/2) + 3 * 2 = 21; thdot + 21 * 0.05 = 8.95
+    th1, v1, _ = pend.step(th, thdot, u)
+    th0, v0, _ = pend.step(th, thdot, u, pend.PendulumDynamics(order="v0"))
+    assert float(v1) == pytest.approx(8.0) and float(v0) == pytest.approx(8.0)
+    assert float(th1) == pytest.approx(math.pi / 2 + 8.0 * 0.05)
+    assert float(th0) == pytest.approx(math.pi / 2 + 8.95 * 0.05)
+
+
+def test_reward_uses_normalized_angle_and_state_before_step() -> None:
+    _, _, r = pend.step(torch.tensor(2 * math.pi + 0.5), torch.tensor(1.0), torch.tensor(3.0))
+    assert float(r) == pytest.approx(-(0.25 + 0.1 + 0.001 * 4.0))
+
+
+def test_critic_scores_every_network_and_state() -> None:
+    critic = pend.make_critic()
+    x = pend.sample_states(4, torch.Generator().manual_seed(0))
+    y = torch.zeros(3, 4, 25)
+    s = critic(x, y)
+    assert s.shape == (3, 4) and torch.all(s[0] == s[1])
+    upright = pend.state_to_obs(torch.zeros(1), torch.zeros(1))
+    assert float(critic(upright, torch.zeros(1, 1, 25))[0, 0]) == 0.0
+
+
+def test_sampled_states_cover_the_range() -> None:
+    x = pend.sample_states(5000, torch.Generator().manual_seed(0))
+    th, thdot = pend.obs_to_state(x)
+    assert th.min() < -3.0 and th.max() > 3.0 and thdot.abs().max() > 7.9 and thdot.abs().max() <= 8.0
+    assert torch.allclose(x[:, 0] ** 2 + x[:, 1] ** 2, torch.ones(5000), atol=1e-5)
