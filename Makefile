@@ -17,7 +17,7 @@ demo: $(STAMP)
 	$(BIN)/cntrain reproduce griewank --budget quick --out runs/griewank-quick --overwrite
 
 lint: $(STAMP)
-	$(BIN)/ruff check src tests
+	$(BIN)/ruff check src tests examples
 	$(BIN)/mypy src
 
 test: lint
