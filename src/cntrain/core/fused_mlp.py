@@ -122,6 +122,7 @@ class _FusedMLP(torch.autograd.Function):
 
         grads: list[Tensor | None] = [None] * len(params)
         k = len(params)
+        first_linear = next(i for i, m in enumerate(layers) if isinstance(m, nn.Linear))
         for i in range(len(layers) - 1, -1, -1):
             layer = layers[i]
             if isinstance(layer, nn.Linear):
@@ -129,8 +130,10 @@ class _FusedMLP(torch.autograd.Function):
                 w = params[k]
                 grads[k] = _mm(g.transpose(1, 2), rows(saved[i]))  # [N, out, in]
                 grads[k + 1] = g.sum(dim=1)  # [N, out]
-                if i > 0 or ctx.needs_input_grad[0]:
+                if i > first_linear or ctx.needs_input_grad[0]:
                     g = _mm(g, w)  # [N, C, in]
+                else:
+                    break  # nothing below needs a gradient
             elif isinstance(layer, nn.ReLU):
                 g = torch.ops.aten.threshold_backward(g, rows(saved[i + 1]), 0.0)
             else:
