@@ -20,7 +20,8 @@ def test_reproduce_griewank(tmp_path: Path, capsys: pytest.CaptureFixture[str]) 
 @pytest.mark.parametrize(
     "args, msg",
     [(["--budget", "huge"], "unknown budget"), (["--lr", "0"], "--lr"), (["--n-networks", "1"], "n-networks"),
-     (["--batch-size", "0"], "batch-size")],
+     (["--batch-size", "0"], "batch-size"), (["--lr", "abc"], "could not convert"),
+     (["--no-such-flag"], "Unrecognized options")],
 )
 def test_bad_arguments_exit_2_with_one_line(tmp_path: Path, capsys: pytest.CaptureFixture[str],
                                             args: list[str], msg: str) -> None:

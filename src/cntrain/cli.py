@@ -8,6 +8,8 @@ with status 2 and a one-line message; Ctrl-C saves a checkpoint and exits 130.
 from __future__ import annotations
 
 import argparse
+import contextlib
+import io
 import json
 import sys
 from collections.abc import Callable, Sequence
@@ -33,11 +35,26 @@ def _budget(args: Sequence[str], default: str) -> str:
     return default
 
 
+def _parse(cls: type, args: list[str], default: Any, prog: str) -> Any:
+    """tyro parsing, with its boxed error messages turned into one line (exit 2)."""
+    captured = io.StringIO()
+    try:
+        with contextlib.redirect_stderr(captured):
+            return tyro.cli(cls, args=args, default=default, prog=prog,
+                            description=(cls.__doc__ or "").split("\n")[0])
+    except SystemExit as exc:
+        if exc.code in (0, None):
+            raise
+        lines = [ln.strip(" │╭╰╮╯─") for ln in captured.getvalue().splitlines()]
+        lines = [ln for ln in lines if ln]
+        detail = lines[1] if len(lines) > 1 else (lines[0] if lines else "invalid arguments")
+        raise ValueError(f"{detail} (see {prog} --help)") from None
+
+
 def _reproduce(name: str, args: list[str]) -> int:
     cls, preset, runner = EXPERIMENTS[name]
     budget = _budget(args, cls().budget)
-    cfg = tyro.cli(cls, args=args, default=preset(budget), prog=f"cntrain reproduce {name}",
-                   description=(cls.__doc__ or "").split("\n")[0])
+    cfg = _parse(cls, args, preset(budget), f"cntrain reproduce {name}")
     results = runner(cfg)
     out = Path(cfg.out)
     print((out / "table.md").read_text())
