@@ -45,8 +45,9 @@ def _parse(cls: type, args: list[str], default: Any, prog: str) -> Any:
     except SystemExit as exc:
         if exc.code in (0, None):
             raise
-        lines = [ln.strip(" │╭╰╮╯─") for ln in captured.getvalue().splitlines()]
-        lines = [ln for ln in lines if ln]
+        # tyro draws a box: a title line, then the message (unicode or ASCII borders)
+        lines = [ln.strip(" │╭╰╮╯─|+-") for ln in captured.getvalue().splitlines()]
+        lines = [ln for ln in lines if any(ch.isalpha() for ch in ln)]
         detail = lines[1] if len(lines) > 1 else (lines[0] if lines else "invalid arguments")
         raise ValueError(f"{detail} (see {prog} --help)") from None
 
