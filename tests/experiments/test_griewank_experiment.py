@@ -106,3 +106,11 @@ def test_phi_sees_the_same_samples_as_cnt_when_cnt_stops_on_the_plateau(tmp_path
     run = exp.run(cfg)["runs"][0]
     assert run["cnt_stop"] == "patience" and run["cnt_samples"] < 5000 * 256
     assert run["phi_samples"] == run["cnt_samples"]
+
+
+def test_results_hold_the_curves_data(tmp_path: Path) -> None:
+    doc = exp.run(exp.config_for("quick", out=tmp_path / "run", **TINY))
+    curves = json.loads((tmp_path / "run" / "results.json").read_text())["runs"][0]["curves"]
+    assert set(curves) == {"phi", "theta1", "theta2", "theta3"}
+    samples, values = curves["theta1"]
+    assert samples[-1] == doc["runs"][0]["cnt_samples"] and len(values) == len(samples)

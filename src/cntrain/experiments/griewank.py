@@ -214,7 +214,8 @@ def run(cfg: GriewankConfig) -> dict[str, Any]:
         "experiment": "griewank", "budget": cfg.budget, "metric": "absolute error |f(x) - g(x)|",
         "unit": "f units", "rows": rows, "paper": PAPER, "wall_s": wall, "config": cfg,
         "cntrain_version": __version__,
-        "runs": [{k: v for k, v in i.items() if k != "curves"} for i in infos],
+        "runs": infos,  # per seed: wall times, stop reason, samples, chosen network, collapses,
+        # and the curves' data: label -> [samples seen, -log(validation MAE)]
         "ratio_to_phi": ratios,
     }
     labels = {"phi": "phi (supervised)", **{f"theta{i + 1}": f"theta_{i + 1} (CNT)"
