@@ -95,10 +95,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         if ns.command == "reproduce":
             return _reproduce(ns.experiment, rest)
         return _bench(ns.what, rest)
-    except ValueError as exc:
-        print(f"cntrain: error: {exc}", file=sys.stderr)
-        return 2
-    except FileNotFoundError as exc:
+    except (ValueError, FileNotFoundError) as exc:
         print(f"cntrain: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt as exc:
