@@ -162,14 +162,16 @@ class StackedEnsemble(nn.Module):
         return torch.stack(outs)
 
     # -- materialisation -------------------------------------------------------
-    def network(self, i: int) -> nn.Module:
-        """An independent ``nn.Module`` holding a copy of network ``i``'s parameters."""
+    def network(self, i: int, stacked: dict[str, Tensor] | None = None) -> nn.Module:
+        """An independent ``nn.Module`` holding network ``i`` (in eval mode).
+
+        ``stacked``: a :meth:`snapshot` to take the parameters from (default: the
+        current ones)."""
         if not 0 <= i < self.n_networks:
             raise ValueError(f"network index must be in [0, {self.n_networks}), got {i}")
+        source = self.stacked_state() if stacked is None else stacked
         net = copy.deepcopy(self.template).to_empty(device=self._device())
-        state = {k: v[i].detach().clone() for k, v in self.params().items()}
-        state.update({k: v[i].detach().clone() for k, v in self.buffers_by_name().items()})
-        net.load_state_dict(state)
+        net.load_state_dict({k: v[i].detach().clone() for k, v in source.items()})
         return net.eval()
 
     def networks(self) -> list[nn.Module]:
@@ -179,11 +181,14 @@ class StackedEnsemble(nn.Module):
         device: torch.device = next(iter(self.stacked.values())).device
         return device
 
+    def stacked_state(self) -> dict[str, Tensor]:
+        """Every stacked parameter and buffer by its module name (``name -> [N, ...]``,
+        a stacked ``state_dict``), not copied."""
+        return {**self.params(), **self.buffers_by_name()}
+
     def snapshot(self) -> dict[str, Tensor]:
-        """Detached copy of every stacked parameter and buffer (for best-so-far tracking)."""
-        out = {k: v.detach().clone() for k, v in self.params().items()}
-        out.update({"buffer:" + k: v.detach().clone() for k, v in self.buffers_by_name().items()})
-        return out
+        """Detached copy of :meth:`stacked_state` (for best-so-far tracking)."""
+        return {k: v.detach().clone() for k, v in self.stacked_state().items()}
 
 
 class EnsembleAverage(nn.Module):

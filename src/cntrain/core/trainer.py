@@ -187,12 +187,12 @@ class CollaborativeTrainer:
         scores = self.validate(val_inputs)
         if st.first_val is None:
             st.first_val = list(scores)
-        current = self.ensemble.snapshot()
+        current = self.ensemble.stacked_state()
         for i, s in enumerate(scores):
-            if s > st.best_val[i]:
+            if s > st.best_val[i]:  # keep network i's parameters at its best score
                 st.best_val[i] = s
                 for k, v in current.items():
-                    st.best_params[k][i] = v[i]
+                    st.best_params[k][i] = v[i].detach()
             # Collapse: fell far below the best -- by more than collapse_fraction of
             # max(gain since the first evaluation, |best|) -- on two evaluations in a
             # row (one noisy dip is not a collapse; nor is noise after a tiny gain).
@@ -309,11 +309,7 @@ class CollaborativeTrainer:
         return self.result
 
     def _result(self, stop: str) -> FitResult:
-        networks = []
-        for i in range(self.n):
-            net = self.ensemble.network(i)
-            net.load_state_dict({k.removeprefix("buffer:"): v[i] for k, v in self.state.best_params.items()})
-            networks.append(net)
+        networks = [self.ensemble.network(i, self.state.best_params) for i in range(self.n)]
         if self.selection == "random":  # paper: one network at random (seeded)
             chosen = int(torch.randint(self.n, (1,), generator=torch.Generator().manual_seed(self.seed)))
         else:
