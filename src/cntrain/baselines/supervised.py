@@ -60,7 +60,7 @@ def train_supervised(
     loss_fn = nn.functional.l1_loss if loss == "l1" else nn.functional.mse_loss
     gen = torch.Generator().manual_seed(seed)
     history, best_val, best_state = History(), -math.inf, {k: v.clone() for k, v in net.state_dict().items()}
-    best_mean, bad, loss_sum, n_loss, stop = -math.inf, 0, 0.0, 0, "max_steps"
+    bad, loss_sum, n_loss, stop = 0, 0.0, 0, "max_steps"
     writer = None
     if log_dir is not None:
         from torch.utils.tensorboard import SummaryWriter
@@ -69,46 +69,44 @@ def train_supervised(
     t0 = time.perf_counter()
     bar = tqdm(total=max_steps, disable=quiet or not sys.stderr.isatty(), desc="phi", unit="step")
     step = 0
-    while step < max_steps:
-        for group in opt.param_groups:
-            group["lr"] = lr_at(step, schedule_steps or max_steps, lr, lr_schedule, lr_final, warmup_steps)
-        x = inputs(batch_size, gen)
-        with torch.no_grad():
-            y_true = label(x)
-        batch_loss = loss_fn(net(x), y_true)
-        opt.zero_grad(set_to_none=True)
-        batch_loss.backward()
-        opt.step()
-        loss_sum, n_loss, step = loss_sum + batch_loss.item(), n_loss + 1, step + 1
-        bar.update(1)
-        timed_out = max_time_s is not None and time.perf_counter() - t0 >= max_time_s
-        if step % eval_every == 0 or step == max_steps or timed_out:
+    try:
+        while step < max_steps:
+            lr_now = lr_at(step, schedule_steps or max_steps, lr, lr_schedule, lr_final, warmup_steps)
+            for group in opt.param_groups:
+                group["lr"] = lr_now
+            x = inputs(batch_size, gen)
             with torch.no_grad():
-                y_val = net(val_inputs).unsqueeze(0)  # [1, M, out]
-                score = float(call_critic(critic, val_inputs, y_val)[0].double().mean())
-            if score > best_val:
-                best_val, best_state = score, {k: v.clone() for k, v in net.state_dict().items()}
-            bad = 0 if score > best_mean else bad + 1
-            best_mean = max(best_mean, score)
-            history.step.append(step)
-            history.samples.append(step * batch_size)
-            history.train_loss.append([loss_sum / n_loss])
-            history.val_score.append([score])
-            history.lr.append(opt.param_groups[0]["lr"])
-            history.wall_s.append(time.perf_counter() - t0)
-            if writer is not None:
-                writer.add_scalar("train/loss", loss_sum / n_loss, step)
-                writer.add_scalar("eval/score", score, step)
-            loss_sum, n_loss = 0.0, 0
-            if patience is not None and bad >= patience:
-                stop = "patience"
+                y_true = label(x)
+            batch_loss = loss_fn(net(x), y_true)
+            opt.zero_grad(set_to_none=True)
+            batch_loss.backward()
+            opt.step()
+            loss_sum, n_loss, step = loss_sum + batch_loss.item(), n_loss + 1, step + 1
+            bar.update(1)
+            timed_out = max_time_s is not None and time.perf_counter() - t0 >= max_time_s
+            if step % eval_every == 0 or step == max_steps or timed_out:
+                with torch.no_grad():
+                    y_val = net(val_inputs).unsqueeze(0)  # [1, M, out]
+                    score = float(call_critic(critic, val_inputs, y_val)[0].double().mean())
+                bad = 0 if score > best_val else bad + 1  # the plateau rule, on one network
+                if score > best_val:
+                    best_val, best_state = score, {k: v.clone() for k, v in net.state_dict().items()}
+                history.append(step, step * batch_size, [loss_sum / n_loss], [score], lr_now,
+                               time.perf_counter() - t0)
+                if writer is not None:
+                    writer.add_scalar("train/loss", loss_sum / n_loss, step)
+                    writer.add_scalar("eval/score", score, step)
+                loss_sum, n_loss = 0.0, 0
+                if patience is not None and bad >= patience:
+                    stop = "patience"
+                    break
+            if timed_out:
+                stop = "max_time"
                 break
-        if timed_out:
-            stop = "max_time"
-            break
-    bar.close()
-    if writer is not None:
-        writer.close()
+    finally:
+        bar.close()
+        if writer is not None:
+            writer.close()
     net.load_state_dict(best_state)
     return SupervisedResult(network=net.eval(), history=history, best_val=best_val, stop_reason=stop,
                             steps=step, samples_seen=step * batch_size, wall_s=time.perf_counter() - t0)

@@ -24,6 +24,16 @@ class History:
     lr: list[float] = field(default_factory=list)
     wall_s: list[float] = field(default_factory=list)
 
+    def append(self, step: int, samples: int, train_loss: list[float], val_score: list[float], lr: float,
+               wall_s: float) -> None:
+        """Add one evaluation row."""
+        self.step.append(step)
+        self.samples.append(samples)
+        self.train_loss.append(train_loss)
+        self.val_score.append(val_score)
+        self.lr.append(lr)
+        self.wall_s.append(wall_s)
+
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
 

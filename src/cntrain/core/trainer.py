@@ -214,13 +214,7 @@ class CollaborativeTrainer:
         train = (st.loss_sum / max(1, st.loss_count)).tolist()
         st.loss_sum, st.loss_count = torch.zeros(self.n), 0
         lr = self.opt.param_groups[0]["lr"]
-        h = st.history
-        h.step.append(st.step)
-        h.samples.append(st.step * self.batch_size)
-        h.train_loss.append(train)
-        h.val_score.append(list(scores))
-        h.lr.append(lr)
-        h.wall_s.append(st.wall_s)
+        st.history.append(st.step, st.step * self.batch_size, train, list(scores), lr, st.wall_s)
         if writer is not None:
             for i in range(self.n):
                 writer.add_scalar(f"train/loss_{i}", train[i], st.step)
