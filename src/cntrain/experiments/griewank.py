@@ -21,7 +21,7 @@ import torch
 
 from .. import __version__
 from ..baselines.supervised import train_supervised
-from ..core.checkpoint import FORMAT, VERSION, atomic_save, atomic_write_text
+from ..core.checkpoint import FORMAT, VERSION, atomic_save, atomic_write_text, read_checkpoint
 from ..core.trainer import CollaborativeTrainer
 from ..tasks import griewank as task
 from .common import aggregate_seeds, markdown_table, plot_curves, prepare_out, write_json
@@ -166,7 +166,7 @@ def run_seed(cfg: GriewankConfig, seed: int, out: Path) -> tuple[dict[str, dict[
         raise KeyboardInterrupt(f"checkpoint saved to {cnt_path}")
     phi_path = ck_dir / f"phi_seed{seed}.pt"
     if cfg.resume and phi_path.exists():
-        saved = torch.load(phi_path, weights_only=False)
+        saved = read_checkpoint(phi_path)
         phi_net, phi_hist, phi_wall = saved["inference"], saved["history"], saved["wall_s"]
     else:
         phi = train_supervised(_factory(cfg), task.sample, task.griewank, task.critic, loss=cfg.phi_loss,
@@ -181,10 +181,13 @@ def run_seed(cfg: GriewankConfig, seed: int, out: Path) -> tuple[dict[str, dict[
         rows[f"theta{i + 1}"] = _summary(task.abs_errors(net, x_test))
     if cfg.selection == "ensemble":
         rows["ensemble_average"] = _summary(task.abs_errors(result.network, x_test))
-    curves = {"phi": (phi_hist["samples"], [-math.log(-s[0]) for s in phi_hist["val_score"]])}
+    def neg_log_mae(val_score: list[list[float]], i: int) -> list[float]:  # val score = -MAE
+        return [-math.log(max(-row[i], 1e-12)) for row in val_score]
+
+    curves = {"phi": (phi_hist["samples"], neg_log_mae(phi_hist["val_score"], 0))}
     h = result.history
     for i in range(cfg.n_networks):
-        curves[f"theta{i + 1}"] = (h.samples, [-math.log(max(-s[i], 1e-12)) for s in h.val_score])
+        curves[f"theta{i + 1}"] = (h.samples, neg_log_mae(h.val_score, i))
     info = {"phi_wall_s": phi_wall, "cnt_wall_s": result.wall_s, "cnt_stop": result.stop_reason,
             "phi_samples": phi_hist["samples"][-1], "cnt_samples": result.samples_seen,
             "chosen": f"theta{result.chosen + 1}", "collapses": result.collapses, "curves": curves}
