@@ -1,4 +1,4 @@
-"""Command line: ``cntrain reproduce <experiment> ...`` and ``cntrain bench <what> ...``.
+"""Command line: ``cntrain reproduce <experiment>``, ``cntrain eval pendulum``, ``cntrain bench <what>``.
 
 Experiment flags are generated from the experiment's config dataclass (tyro);
 ``--budget`` picks the preset the other flags start from.  Bad arguments exit
@@ -16,13 +16,15 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
+import torch
 import tyro
 
-from .experiments import griewank
+from .experiments import griewank, pendulum
 
 # name -> (config class, preset builder, runner)
 EXPERIMENTS: dict[str, tuple[type, Callable[..., Any], Callable[[Any], dict[str, Any]]]] = {
     "griewank": (griewank.GriewankConfig, griewank.config_for, griewank.run),
+    "pendulum": (pendulum.PendulumConfig, pendulum.config_for, pendulum.run),
 }
 
 
@@ -40,8 +42,9 @@ def _parse(cls: type, args: list[str], default: Any, prog: str) -> Any:
     captured = io.StringIO()
     try:
         with contextlib.redirect_stderr(captured):
-            return tyro.cli(cls, args=args, default=default, prog=prog,
-                            description=(cls.__doc__ or "").split("\n")[0])
+            return tyro.cli(
+                cls, args=args, default=default, prog=prog, description=(cls.__doc__ or "").split("\n")[0]
+            )
     except SystemExit as exc:
         if exc.code in (0, None):
             raise
@@ -64,6 +67,8 @@ def _reproduce(name: str, args: list[str]) -> int:
 
 
 def _bench(what: str, args: list[str]) -> int:
+    if what == "pendulum":
+        return _bench_pendulum(args)
     from .bench import bench_step
 
     p = argparse.ArgumentParser(prog=f"cntrain bench {what}")
@@ -81,6 +86,67 @@ def _bench(what: str, args: list[str]) -> int:
     return 0
 
 
+def _bench_pendulum(args: list[str]) -> int:
+    from .bench_pendulum import bench_pendulum
+
+    p = argparse.ArgumentParser(prog="cntrain bench pendulum")
+    p.add_argument("--target", type=float, default=-150.0, help="100-episode mean return to reach")
+    p.add_argument("--eval-seed", type=int, default=10_000, help="episodes start at reset(seed=BASE + e)")
+    p.add_argument("--seconds", type=float, default=3.0, help="seconds per throughput measurement")
+    ns = p.parse_args(args)
+    if ns.seconds <= 0:
+        raise ValueError("--seconds must be > 0")
+    print(json.dumps(bench_pendulum(ns.target, ns.eval_seed, ns.seconds), indent=2))
+    return 0
+
+
+def _eval(what: str, args: list[str]) -> int:
+    from .tasks import pendulum as task
+
+    p = argparse.ArgumentParser(
+        prog=f"cntrain eval {what}",
+        description="score a saved network (.pt) or SB3 model (.zip) in Pendulum-v1",
+    )
+    p.add_argument(
+        "--checkpoint", type=Path, required=True, help="cntrain checkpoint (.pt) or SB3 model (.zip)"
+    )
+    p.add_argument("--episodes", type=int, default=100)
+    p.add_argument("--eval-seed", type=int, default=10_000, help="episodes start at reset(seed=BASE + e)")
+    p.add_argument("--apply", type=int, default=5, help="torques applied per plan (cntrain networks; SB3: 1)")
+    ns = p.parse_args(args)
+    if ns.episodes < 1:
+        raise ValueError("--episodes must be >= 1")
+    planner: task.Planner
+    if ns.checkpoint.suffix == ".zip":
+        from .baselines.sb3 import load_sb3, sb3_planner
+
+        planner, apply = sb3_planner(load_sb3(ns.checkpoint)), 1
+    else:
+        from .core.checkpoint import load
+
+        net, apply = load(ns.checkpoint), ns.apply
+        with torch.no_grad():
+            horizon = net(torch.zeros(1, 3)).shape[-1]
+        if not 1 <= apply <= horizon or 200 % apply:
+            raise ValueError(
+                f"--apply {apply} must be in [1, {horizon}] (the network's horizon) and divide 200"
+            )
+        planner = task.network_planner(net)
+    returns = task.run_episodes(planner, range(ns.eval_seed, ns.eval_seed + ns.episodes), apply=apply)[0]
+    print(
+        json.dumps(
+            {
+                "checkpoint": str(ns.checkpoint),
+                "apply": apply,
+                "eval_seed": ns.eval_seed,
+                **task.summarize(returns),
+            },
+            indent=2,
+        )
+    )
+    return 0
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     parser = argparse.ArgumentParser(prog="cntrain", description="Collaborative Network Training")
@@ -88,19 +154,25 @@ def main(argv: Sequence[str] | None = None) -> int:
     rep = sub.add_parser("reproduce", help="reproduce a table of the paper", add_help=False)
     rep.add_argument("experiment", choices=sorted(EXPERIMENTS))
     bench = sub.add_parser("bench", help="performance benchmarks", add_help=False)
-    bench.add_argument("what", choices=["step"])
+    bench.add_argument("what", choices=["step", "pendulum"])
+    ev = sub.add_parser("eval", help="score a saved policy", add_help=False)
+    ev.add_argument("what", choices=["pendulum"])
     ns, rest = parser.parse_known_args(argv[:2])
     rest += argv[2:]
     try:
         if ns.command == "reproduce":
             return _reproduce(ns.experiment, rest)
+        if ns.command == "eval":
+            return _eval(ns.what, rest)
         return _bench(ns.what, rest)
     except (ValueError, FileNotFoundError) as exc:
         print(f"cntrain: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt as exc:
-        print(f"cntrain: interrupted ({exc or 'no checkpoint yet'}); rerun with --resume to continue",
-              file=sys.stderr)
+        print(
+            f"cntrain: interrupted ({exc or 'no checkpoint yet'}); rerun with --resume to continue",
+            file=sys.stderr,
+        )
         return 130
 
 

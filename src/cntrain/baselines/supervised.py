@@ -23,7 +23,7 @@ from tqdm.auto import tqdm
 from ..core.critic import call_critic
 from ..core.trainer import History, Sampler, Schedule, lr_at
 
-__all__ = ["SupervisedResult", "train_supervised"]
+__all__ = ["SupervisedResult", "train_supervised", "train_single"]
 
 Loss = Literal["l1", "mse"]
 
@@ -51,13 +51,37 @@ def train_supervised(
     ``log_dir``: TensorBoard folder for ``train/loss`` and ``eval/score``."""
     if loss not in ("l1", "mse"):
         raise ValueError(f"loss must be 'l1' or 'mse', got {loss!r}")
+    loss_fn = nn.functional.l1_loss if loss == "l1" else nn.functional.mse_loss
+
+    def batch_loss(x: Tensor, y: Tensor) -> Tensor:
+        with torch.no_grad():
+            y_true = label(x)
+        return loss_fn(y, y_true)
+
+    return train_single(model, inputs, batch_loss, critic, max_steps=max_steps, val_inputs=val_inputs, lr=lr,
+                        batch_size=batch_size, seed=seed, lr_schedule=lr_schedule, lr_final=lr_final,
+                        warmup_steps=warmup_steps, schedule_steps=schedule_steps, eval_every=eval_every,
+                        patience=patience, max_time_s=max_time_s, quiet=quiet, log_dir=log_dir, desc="phi")
+
+
+def train_single(
+    model: Callable[[], nn.Module], inputs: Sampler, batch_loss: Callable[[Tensor, Tensor], Tensor],
+    critic: Callable[[Tensor, Tensor], Tensor], *, max_steps: int, val_inputs: Tensor,
+    lr: float = 1e-3, batch_size: int = 256, seed: int = 0,
+    lr_schedule: Schedule = "constant", lr_final: float = 0.0, warmup_steps: int = 0,
+    schedule_steps: int | None = None, eval_every: int = 250, patience: int | None = 10,
+    max_time_s: float | None = None, quiet: bool = False, log_dir: str | Path | None = None,
+    desc: str = "net",
+) -> SupervisedResult:
+    """The single-network loop behind phi and the gradient oracle: minimise
+    ``batch_loss(x [B, in], net(x) [B, out]) -> scalar`` with Adam, validate with the
+    task's ``critic`` and keep the best-validated parameters."""
     if max_steps < 1 or eval_every < 1 or batch_size < 1 or not lr > 0:
         raise ValueError("max_steps, eval_every, batch_size must be >= 1 and lr > 0")
     with torch.random.fork_rng(devices=[]):
         torch.manual_seed(seed)
         net = model()
     opt = torch.optim.Adam(net.parameters(), lr=lr)
-    loss_fn = nn.functional.l1_loss if loss == "l1" else nn.functional.mse_loss
     gen = torch.Generator().manual_seed(seed)
     history, best_val, best_state = History(), -math.inf, {k: v.clone() for k, v in net.state_dict().items()}
     bad, loss_sum, n_loss, stop = 0, 0.0, 0, "max_steps"
@@ -67,7 +91,7 @@ def train_supervised(
 
         writer = SummaryWriter(str(log_dir))
     t0 = time.perf_counter()
-    bar = tqdm(total=max_steps, disable=quiet or not sys.stderr.isatty(), desc="phi", unit="step")
+    bar = tqdm(total=max_steps, disable=quiet or not sys.stderr.isatty(), desc=desc, unit="step")
     step = 0
     try:
         while step < max_steps:
@@ -75,13 +99,11 @@ def train_supervised(
             for group in opt.param_groups:
                 group["lr"] = lr_now
             x = inputs(batch_size, gen)
-            with torch.no_grad():
-                y_true = label(x)
-            batch_loss = loss_fn(net(x), y_true)
+            loss_now = batch_loss(x, net(x))
             opt.zero_grad(set_to_none=True)
-            batch_loss.backward()
+            loss_now.backward()
             opt.step()
-            loss_sum, n_loss, step = loss_sum + batch_loss.item(), n_loss + 1, step + 1
+            loss_sum, n_loss, step = loss_sum + loss_now.item(), n_loss + 1, step + 1
             bar.update(1)
             timed_out = max_time_s is not None and time.perf_counter() - t0 >= max_time_s
             if step % eval_every == 0 or step == max_steps or timed_out:

@@ -16,15 +16,18 @@ shape, so the CNT critic scores ``[N, B]`` action sequences in one call.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Literal
 
+import gymnasium as gym
+import numpy as np
 import torch
 from torch import Tensor
 
 __all__ = ["PendulumDynamics", "angle_normalize", "obs_to_state", "state_to_obs", "step", "rollout",
-           "make_critic", "sample_states"]
+           "make_critic", "sample_states", "Planner", "run_episodes", "network_planner", "summarize",
+           "make_policy"]
 
 
 @dataclass(frozen=True)
@@ -109,3 +112,77 @@ def sample_states(batch_size: int, generator: torch.Generator, max_angle: float 
     """Observations ``[B, 3]`` with th ~ U(-max_angle, max_angle), thdot ~ U(-max_speed, max_speed)."""
     u = torch.rand(batch_size, 2, generator=generator, dtype=torch.float64) * 2 - 1
     return state_to_obs(u[:, 0] * max_angle, u[:, 1] * max_speed).float()
+
+
+Planner = Callable[[np.ndarray, int], np.ndarray]
+"""A test-time controller: (observations ``[E, 3]``, step t) -> planned torques ``[E, H]``, H >= apply."""
+
+
+def run_episodes(planner: Planner, seeds: Sequence[int], apply: int = 5, steps: int = 200,
+                 batch: int = 1000, record_theta: bool = False) -> tuple[np.ndarray, np.ndarray | None]:
+    """Score a controller in gymnasium's real ``Pendulum-v1`` (paper Figure 6).
+
+    Episode ``e`` starts from ``env.reset(seed=seeds[e])``; every ``apply`` steps the
+    planner is asked for torques from the current observation and the first ``apply``
+    are executed.  Up to ``batch`` environments run in lockstep so the planner is
+    queried on a batch.  Returns ``(returns [E], theta [E, steps + 1] or None)``."""
+    if apply < 1 or steps % apply:
+        raise ValueError(f"apply={apply} must be >= 1 and divide steps={steps}")
+    returns = np.zeros(len(seeds))
+    thetas = np.zeros((len(seeds), steps + 1)) if record_theta else None
+    for start in range(0, len(seeds), batch):
+        chunk = list(seeds[start:start + batch])
+        envs = [gym.make("Pendulum-v1") for _ in chunk]
+        obs = np.stack([env.reset(seed=int(s))[0] for env, s in zip(envs, chunk, strict=True)])
+        rows = slice(start, start + len(chunk))
+        if thetas is not None:
+            thetas[rows, 0] = np.arctan2(obs[:, 1], obs[:, 0])
+        for t0 in range(0, steps, apply):
+            plan = np.asarray(planner(obs.astype(np.float32), t0), dtype=np.float32)
+            if plan.ndim != 2 or plan.shape[0] != len(chunk) or plan.shape[1] < apply:
+                raise ValueError(f"planner returned shape {plan.shape}; expected [{len(chunk)}, >= {apply}]")
+            for k in range(apply):
+                for e, env in enumerate(envs):
+                    obs[e], reward, *_ = env.step(plan[e, k:k + 1])
+                    returns[start + e] += float(reward)
+                if thetas is not None:
+                    thetas[rows, t0 + k + 1] = np.arctan2(obs[:, 1], obs[:, 0])
+        for env in envs:
+            env.close()
+    return returns, thetas
+
+
+def network_planner(net: torch.nn.Module) -> Planner:
+    """Wrap a torch policy ``[E, 3] -> [E, H]`` as a numpy ``Planner``."""
+
+    @torch.no_grad()
+    def plan(obs: np.ndarray, t: int) -> np.ndarray:
+        out: np.ndarray = net(torch.as_tensor(obs)).numpy()
+        return out
+
+    return plan
+
+
+def summarize(returns: np.ndarray, window: int = 100) -> dict[str, float]:
+    """Mean, std, geometric mean (of -return, reported negative; returns are <= 0) and,
+    when there are more than ``window`` episodes, the best mean over ``window``
+    consecutive episodes (the paper's "best 100-episode" figure, Section 4.3)."""
+    neg = np.maximum(-returns, 1e-12)
+    out = {"mean": float(returns.mean()), "std": float(returns.std()),
+           "geomean": float(-np.exp(np.log(neg).mean())), "episodes": int(len(returns))}
+    if len(returns) > window:
+        sums = np.convolve(returns, np.ones(window), mode="valid") / window
+        out["best_window_mean"] = float(sums.max())
+    return out
+
+
+def make_policy(hidden: Sequence[int] = (30, 30, 30), horizon: int = 25,
+                dyn: PendulumDynamics = PendulumDynamics()) -> torch.nn.Module:
+    """The paper's policy: state ``[B, 3]`` -> next ``horizon`` torques ``[B, horizon]``.
+
+    Three hidden ReLU layers of 30 (paper Section 4.3); the output layer is
+    ``max_torque * tanh(linear)``, so every torque lies in [-2, 2] and Eq. 1-3 act on
+    the bounded torques the critic scores."""
+    from ..nets import Affine, mlp
+
+    return torch.nn.Sequential(*mlp(3, list(hidden), horizon), torch.nn.Tanh(), Affine(dyn.max_torque))

@@ -1,0 +1,123 @@
+"""``cntrain bench pendulum``: critic throughput and time-to-quality (issue 4, paper Section 4.3).
+
+(a) ``batched_steps_per_s``: pendulum steps per second of the batched torch
+dynamics inside the CNT critic (``[3, 256, 25]`` torque plans per call) against
+``gym_steps_per_s``, gymnasium's ``Pendulum-v1`` stepped one env at a time.
+(b) ``cnt_time_to_150_s`` / ``ddpg_time_to_150_s``: training wall seconds until the
+100-episode mean return (reset seeds ``eval_seed..eval_seed+99``) reaches -150, for
+CNT (the quick-budget recipe, chosen network) and SB3 DDPG (zoo settings).  The
+evaluations themselves are not counted; ``None`` means the budget ran out first.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+import torch
+
+from .core.trainer import CollaborativeTrainer
+from .experiments.pendulum import config_for
+from .tasks import pendulum as task
+
+__all__ = ["bench_pendulum"]
+
+
+def _throughput(seconds: float) -> tuple[float, float]:
+    critic = task.make_critic()
+    x = task.sample_states(256, torch.Generator().manual_seed(0))
+    y = torch.rand(3, 256, 25) * 4 - 2
+    critic(x, y)
+    calls, t0 = 0, time.perf_counter()
+    while time.perf_counter() - t0 < seconds:
+        critic(x, y)
+        calls += 1
+    batched = calls * y.numel() / (time.perf_counter() - t0)
+    env = gym.make("Pendulum-v1")
+    env.reset(seed=0)
+    u = np.zeros(1, dtype=np.float32)
+    steps, t0 = 0, time.perf_counter()
+    while time.perf_counter() - t0 < seconds:
+        env.step(u)
+        steps += 1
+    return batched, steps / (time.perf_counter() - t0)
+
+
+def _mean100(planner: task.Planner, apply: int, eval_seed: int) -> float:
+    return float(task.run_episodes(planner, range(eval_seed, eval_seed + 100), apply=apply)[0].mean())
+
+
+def _cnt_time(target: float, eval_seed: int, every: int) -> tuple[float | None, list[list[float]]]:
+    cfg = config_for("quick")
+    trainer = CollaborativeTrainer(
+        lambda: task.make_policy(cfg.hidden, cfg.horizon),
+        task.make_critic(),
+        lr=cfg.lr,
+        batch_size=cfg.batch_size,
+        seed=cfg.seed,
+        lr_schedule=cfg.lr_schedule,
+        lr_final=cfg.lr_final,
+        schedule_steps=cfg.max_steps,
+        selection=cfg.selection,
+        quiet=True,
+    )
+    x_val = task.sample_states(cfg.n_val, torch.Generator().manual_seed(1_000_003 + cfg.seed))
+    trace: list[list[float]] = []
+    for stop in range(every, cfg.max_steps + 1, every):
+        res = trainer.fit(
+            lambda b, g: task.sample_states(b, g, max_speed=cfg.train_speed),
+            max_steps=stop,
+            val_inputs=x_val,
+            eval_every=every,
+            patience=None,
+        )
+        mean = _mean100(task.network_planner(res.network), cfg.apply, eval_seed)
+        trace.append([res.wall_s, mean])
+        if mean >= target:
+            return res.wall_s, trace
+    return None, trace
+
+
+def _ddpg_time(target: float, eval_seed: int, every: int) -> tuple[float | None, list[list[float]]]:
+    from .baselines.sb3 import sb3_planner, train_sb3
+
+    trace: list[list[float]] = []
+    spent = [0.0]  # evaluation seconds, taken off the training clock
+    t0 = time.perf_counter()
+
+    def check(model: Any, steps: int) -> bool:
+        t_eval = time.perf_counter()
+        mean = _mean100(sb3_planner(model), 1, eval_seed)
+        trace.append([t_eval - t0 - spent[0], mean])
+        spent[0] += time.perf_counter() - t_eval
+        return mean >= target
+
+    train_sb3("ddpg", seed=0, callback=(every, check))
+    hit = [t for t, m in trace if m >= target]
+    return (hit[0] if hit else None), trace
+
+
+def bench_pendulum(
+    target: float = -150.0,
+    eval_seed: int = 10_000,
+    seconds: float = 3.0,
+    cnt_every: int = 2000,
+    ddpg_every: int = 1000,
+) -> dict[str, Any]:
+    """One JSON-able dict with the keys of issue 4, section 5, plus the traces."""
+    batched, gym_rate = _throughput(seconds)
+    cnt_t, cnt_trace = _cnt_time(target, eval_seed, cnt_every)
+    ddpg_t, ddpg_trace = _ddpg_time(target, eval_seed, ddpg_every)
+    return {
+        "batched_steps_per_s": batched,
+        "gym_steps_per_s": gym_rate,
+        "critic_speedup": batched / gym_rate,
+        "cnt_time_to_150_s": cnt_t,
+        "ddpg_time_to_150_s": ddpg_t,
+        "target": target,
+        "torch_threads": torch.get_num_threads(),
+        "cnt_trace_wall_s_mean100": cnt_trace,
+        "ddpg_trace_wall_s_mean100": ddpg_trace,
+    }

@@ -1,0 +1,453 @@
+"""Inverted pendulum experiment: paper Section 4.3, Tables 4-5 and Figure 6.
+
+CNT's theta_1..3 (state -> next 25 torques, critic = 25-step return under the
+batched dynamics; at test time 25 planned, 5 applied, re-planned) against SB3's
+DDPG (the paper's baseline), TD3 and SAC, the gradient oracle, the true-model
+CEM planner with the same 25/5 protocol (``planner25``: this design's ceiling)
+and finite-horizon DP (``dp``: the optimum).  Every method is scored in
+gymnasium's ``Pendulum-v1`` on the same initial states ``reset(seed=eval_seed + e)``.
+
+    cntrain reproduce pendulum --budget quick|paper --eval-seed 10000 --episodes 100,10000
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import shutil
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Literal
+
+import numpy as np
+import torch
+
+from .. import __version__
+from ..baselines.gradient_oracle import train_gradient_oracle
+from ..baselines.pendulum_control import CEMPlanner, DPController
+from ..core.checkpoint import FORMAT, VERSION, atomic_save, atomic_write_text
+from ..core.trainer import CollaborativeTrainer
+from ..tasks import pendulum as task
+from .common import plot_curves, prepare_out, write_json
+
+__all__ = ["PendulumConfig", "PAPER_100", "PAPER_10K", "METHODS", "config_for", "run"]
+
+Budget = Literal["quick", "paper"]
+METHODS = ("cnt", "oracle", "ddpg", "td3", "sac", "planner25", "dp")
+
+# Paper Table 4 (best 100-episode window) and Table 5 (10,000 episodes), Pendulum-v0.
+PAPER_100 = {
+    "ddpg": {"mean": -134.48, "std": 9.07},
+    "theta1": {"mean": -136.41, "std": 93.25, "geomean": -72.051},
+    "theta2": {"mean": -127.84, "std": 81.79, "geomean": -73.66},
+    "theta3": {"mean": -128.32, "std": 88.72, "geomean": -53.35},
+}
+PAPER_10K = {
+    "ddpg": {"mean": -157.48, "std": 19.07},
+    "theta1": {"mean": -143.22, "std": 97.41},
+    "theta2": {"mean": -145.94, "std": 86.98},
+    "theta3": {"mean": -141.23, "std": 101.11},
+}
+
+
+@dataclass
+class PendulumConfig:
+    """Inverted pendulum (paper Section 4.3, Tables 4-5); defaults: the paper budget.
+
+    ``--budget quick`` swaps in the short preset (``BUDGETS``) before other flags apply."""
+
+    budget: Budget = "paper"
+    """quick (CNT <= 3 min on 2 CPU cores) or paper (long CNT run, all baselines)."""
+    out: Path = Path("runs/pendulum")
+    """Output folder for results.json, table.md, plots, config.json, checkpoints/."""
+    seed: int = 0
+    """Training seed (CNT, oracle, SB3)."""
+    eval_seed: int = 10_000
+    """Episode e starts from env.reset(seed=eval_seed + e), the same for every method."""
+    episodes: tuple[int, ...] = (100, 10_000)
+    """Episode counts to report (paper: 100 for Table 4, 10,000 for Table 5)."""
+    methods: tuple[str, ...] = METHODS
+    """Methods to run, from: cnt oracle ddpg td3 sac planner25 dp."""
+    overwrite: bool = False
+    """Replace an existing output folder."""
+    quiet: bool = False
+    """No progress bars."""
+    hidden: tuple[int, ...] = (30, 30, 30)
+    """Hidden ReLU widths (paper: three layers of 30)."""
+    horizon: int = 25
+    """Torques per network output (paper: 25)."""
+    apply: int = 5
+    """Torques applied before re-planning at test time (paper: 5)."""
+    n_networks: int = 3
+    """Networks trained together (paper: 3)."""
+    batch_size: int = 256
+    """States per step."""
+    lr: float = 1e-3
+    """Adam learning rate."""
+    lr_schedule: Literal["constant", "cosine"] = "cosine"
+    """Learning-rate schedule (cosine decay to lr_final: see the README's ablation)."""
+    lr_final: float = 5e-5
+    """Final learning rate of the cosine schedule."""
+    max_steps: int = 150_000
+    """Training steps for CNT and the oracle."""
+    eval_every: int = 2500
+    """Steps between validations (mean 25-step critic on held-out states)."""
+    train_speed: float = 8.0
+    """Training states: th ~ U(-pi, pi), thdot ~ U(-train_speed, train_speed) (8 = the speed limit)."""
+    selection: Literal["random", "best", "ensemble"] = "best"
+    """Network kept for inference ("chosen"): best on validation, random (paper) or ensemble average."""
+    n_val: int = 2000
+    """Held-out validation states."""
+    replan_every_step: bool = True
+    """Also score the CNT networks re-planning after every torque (beyond the paper: rows thetaK_replan1)."""
+    sb3_steps: int = 20_000
+    """Environment steps for DDPG/TD3/SAC (rl-baselines3-zoo: 20,000)."""
+    planner_population: int = 400
+    """CEM samples per state and iteration (planner25)."""
+    planner_iterations: int = 10
+    """CEM iterations per query (planner25)."""
+    planner_episodes: int = 1000
+    """planner25 is scored on at most this many of the episodes (it is slow); its row says how many."""
+    dp_grid: tuple[int, int, int] = (301, 301, 41)
+    """DP grid: angles, speeds, torque levels (401x401 changes the 100-episode mean by 0.14%)."""
+
+
+BUDGETS: dict[str, dict[str, Any]] = {
+    "paper": {},
+    "quick": {
+        "max_steps": 40_000,
+        "eval_every": 2000,
+        "episodes": (100,),
+        "methods": ("cnt", "oracle", "planner25", "dp"),
+    },
+}
+
+
+def config_for(budget: str, **overrides: Any) -> PendulumConfig:
+    """The preset of ``budget`` with ``overrides`` on top."""
+    if budget not in BUDGETS:
+        raise ValueError(f"unknown budget {budget!r}; choose one of {sorted(BUDGETS)}")
+    return dataclasses.replace(PendulumConfig(), **{"budget": budget, **BUDGETS[budget], **overrides})
+
+
+def validate(cfg: PendulumConfig) -> None:
+    if cfg.budget not in BUDGETS:
+        raise ValueError(f"unknown budget {cfg.budget!r}; choose one of {sorted(BUDGETS)}")
+    unknown = sorted(set(cfg.methods) - set(METHODS))
+    checks = [
+        (not unknown, f"--methods: unknown {unknown}; choose from {' '.join(METHODS)}"),
+        (len(cfg.methods) >= 1, "--methods needs at least one method"),
+        (len(cfg.episodes) >= 1 and min(cfg.episodes) >= 1, "--episodes needs counts >= 1"),
+        (
+            cfg.horizon >= 1 and 1 <= cfg.apply <= cfg.horizon and 200 % cfg.apply == 0,
+            "--apply must be in [1, horizon] and divide the 200-step episode",
+        ),
+        (cfg.n_networks >= 2, "--n-networks must be >= 2 (paper: 3)"),
+        (
+            cfg.batch_size >= 1 and cfg.max_steps >= 1 and cfg.eval_every >= 1,
+            "--batch-size, --max-steps and --eval-every must be >= 1",
+        ),
+        (
+            cfg.lr > 0 and math.isfinite(cfg.lr) and 0 <= cfg.lr_final <= cfg.lr,
+            "--lr must be positive and --lr-final in [0, lr]",
+        ),
+        (len(cfg.hidden) >= 1 and min(cfg.hidden) >= 1, "--hidden needs widths >= 1"),
+        (cfg.train_speed > 0 and cfg.n_val >= 1, "--train-speed must be > 0 and --n-val >= 1"),
+        (cfg.sb3_steps >= 1 and cfg.planner_episodes >= 1, "--sb3-steps and --planner-episodes must be >= 1"),
+        (
+            cfg.planner_population > 1 and 1 <= cfg.planner_iterations,
+            "planner population > 1, iterations >= 1",
+        ),
+        (len(cfg.dp_grid) == 3 and min(cfg.dp_grid) >= 3, "--dp-grid needs three sizes >= 3"),
+    ]
+    for ok, msg in checks:
+        if not ok:
+            raise ValueError(msg)
+
+
+def _sampler(cfg: PendulumConfig) -> Callable[[int, torch.Generator], torch.Tensor]:
+    return lambda b, gen: task.sample_states(b, gen, max_speed=cfg.train_speed)
+
+
+def _objective(x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
+    """Differentiable 25-step return for the oracle: ``x: [B, 3]``, ``y: [B, H] -> [B]``."""
+    return task.rollout(x, y)[0]
+
+
+def _train(cfg: PendulumConfig, out: Path) -> dict[str, Any]:
+    """Train CNT and the oracle (as configured); returns networks, histories, wall times."""
+    x_val = task.sample_states(
+        cfg.n_val, torch.Generator().manual_seed(1_000_003 + cfg.seed), max_speed=cfg.train_speed
+    )
+    model = lambda: task.make_policy(cfg.hidden, cfg.horizon)  # noqa: E731
+    got: dict[str, Any] = {"curves": {}, "wall_s": {}}
+    if "cnt" in cfg.methods:
+        trainer = CollaborativeTrainer(
+            model,
+            task.make_critic(),
+            n_networks=cfg.n_networks,
+            selection=cfg.selection,
+            quiet=cfg.quiet,
+            log_dir=out / "tb" / "cnt",
+            lr=cfg.lr,
+            batch_size=cfg.batch_size,
+            seed=cfg.seed,
+            lr_schedule=cfg.lr_schedule,
+            lr_final=cfg.lr_final,
+        )
+        res = trainer.fit(
+            _sampler(cfg),
+            max_steps=cfg.max_steps,
+            val_inputs=x_val,
+            eval_every=cfg.eval_every,
+            patience=None,
+            checkpoint_path=out / "checkpoints" / "cnt.pt",
+            checkpoint_every=cfg.eval_every * 5,
+        )
+        if res.stop_reason == "interrupted":
+            raise KeyboardInterrupt(f"checkpoint saved to {out / 'checkpoints' / 'cnt.pt'}")
+        got["cnt"], got["wall_s"]["cnt"] = res, res.wall_s
+        for i in range(cfg.n_networks):
+            got["curves"][f"theta{i + 1}"] = (res.history.samples, [r[i] for r in res.history.val_score])
+    if "oracle" in cfg.methods:
+        orc = train_gradient_oracle(
+            model,
+            _sampler(cfg),
+            _objective,
+            max_steps=cfg.max_steps,
+            val_inputs=x_val,
+            eval_every=cfg.eval_every,
+            quiet=cfg.quiet,
+            log_dir=out / "tb" / "oracle",
+            lr=cfg.lr,
+            batch_size=cfg.batch_size,
+            seed=cfg.seed,
+            lr_schedule=cfg.lr_schedule,
+            lr_final=cfg.lr_final,
+        )
+        atomic_save(
+            {
+                "format": FORMAT,
+                "version": VERSION,
+                "inference": orc.network,
+                "history": orc.history.to_dict(),
+                "config": dataclasses.asdict(cfg),
+            },
+            out / "checkpoints" / "oracle.pt",
+        )
+        got["oracle"], got["wall_s"]["oracle"] = orc.network, orc.wall_s
+        got["curves"]["oracle"] = (orc.history.samples, [r[0] for r in orc.history.val_score])
+    return got
+
+
+def _controllers(
+    cfg: PendulumConfig, trained: dict[str, Any], out: Path
+) -> dict[str, tuple[task.Planner, int]]:
+    """Every method as ``(planner, apply)``; SB3 models are trained here (zoo settings)."""
+    ctl: dict[str, tuple[task.Planner, int]] = {}
+    if "cnt" in trained:
+        for i, net in enumerate(trained["cnt"].networks):
+            ctl[f"theta{i + 1}"] = (task.network_planner(net), cfg.apply)
+            if cfg.replan_every_step and cfg.apply > 1:
+                ctl[f"theta{i + 1}_replan1"] = (task.network_planner(net), 1)
+    if "oracle" in trained:
+        ctl["oracle"] = (task.network_planner(trained["oracle"]), cfg.apply)
+    for algo in ("ddpg", "td3", "sac"):
+        if algo in cfg.methods:
+            from ..baselines.sb3 import sb3_planner, train_sb3
+
+            model, wall = train_sb3(
+                algo,
+                seed=cfg.seed,
+                steps=cfg.sb3_steps,
+                save=out / "checkpoints" / f"{algo}.zip",
+            )
+            ctl[algo], trained["wall_s"][algo] = (sb3_planner(model), 1), wall
+    if "planner25" in cfg.methods:
+        ctl["planner25"] = (
+            CEMPlanner(
+                cfg.horizon,
+                cfg.planner_population,
+                max(2, cfg.planner_population // 10),
+                cfg.planner_iterations,
+                cfg.seed,
+            ),
+            cfg.apply,
+        )
+    if "dp" in cfg.methods:
+        t0 = time.perf_counter()
+        ctl["dp"] = (DPController(*cfg.dp_grid), 1)
+        trained["wall_s"]["dp"] = time.perf_counter() - t0
+    return ctl
+
+
+LABELS = {
+    "theta1": "theta_1 (CNT, 25 planned / 5 applied)",
+    "theta2": "theta_2 (CNT)",
+    "theta3": "theta_3 (CNT)",
+    "ddpg": "DDPG (SB3, zoo)",
+    "td3": "TD3 (SB3, zoo)",
+    "sac": "SAC (SB3, zoo)",
+    "oracle": "gradient oracle (same net, backprop through dynamics)",
+    "planner25": "planner25 (true-model CEM, 25/5: the design's ceiling)",
+    "dp": "DP optimum (grid)",
+    **{f"theta{i}_replan1": f"theta_{i}, re-planned every step (beyond paper)" for i in (1, 2, 3)},
+}
+
+
+def _table(
+    title: str,
+    rows: dict[str, dict[str, Any]],
+    paper: dict[str, dict[str, float]],
+    notes: list[str],
+    chosen: str | None,
+) -> str:
+    lines = [
+        f"## {title}",
+        "",
+        "| method | episodes | mean | std | geomean | best 100-ep window | "
+        "paper mean | paper std | paper geomean |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+
+    def f(x: float | None) -> str:
+        return "—" if x is None else f"{x:.2f}"
+
+    for key, r in rows.items():
+        p = paper.get(key, {})
+        mark = " **(chosen)**" if key == chosen else ""
+        lines.append(
+            f"| {LABELS.get(key, key)}{mark} | {r['episodes']} | {f(r['mean'])} | {f(r['std'])} | "
+            f"{f(r['geomean'])} | {f(r.get('best_window_mean'))} | {f(p.get('mean'))} | "
+            f"{f(p.get('std'))} | {f(p.get('geomean'))} |"
+        )
+    return "\n".join(lines + [""] + [f"- {n}" for n in notes]) + "\n"
+
+
+def run(cfg: PendulumConfig) -> dict[str, Any]:
+    """Run the experiment and write its files into ``cfg.out``; returns results.json's content."""
+    validate(cfg)
+    created = prepare_out(cfg.out, cfg.overwrite, resume=False)
+    write_json(cfg.out / "config.json", cfg)
+    (cfg.out / "checkpoints").mkdir(exist_ok=True)
+    t0 = time.perf_counter()
+    try:
+        trained = _train(cfg, cfg.out)
+        ctl = _controllers(cfg, trained, cfg.out)
+        n_max = max(cfg.episodes)
+        returns: dict[str, np.ndarray] = {}
+        for name, (planner, apply) in ctl.items():
+            n = min(n_max, cfg.planner_episodes) if name == "planner25" else n_max
+            returns[name] = task.run_episodes(planner, range(cfg.eval_seed, cfg.eval_seed + n), apply=apply)[
+                0
+            ]
+    except Exception:
+        if created:
+            shutil.rmtree(cfg.out, ignore_errors=True)
+        raise
+    rows = {k: task.summarize(r) for k, r in returns.items()}
+    rows_100 = {k: task.summarize(r[:100]) for k, r in returns.items()}
+    chosen = f"theta{trained['cnt'].chosen + 1}" if "cnt" in trained else None
+    # each CNT row against the true-model planner on the same (first <= 100) episodes
+    n_gap = min(100, len(returns["planner25"])) if "planner25" in returns else 0
+    gaps = {
+        k: float(r[:n_gap].mean() / returns["planner25"][:n_gap].mean() - 1)
+        for k, r in returns.items()
+        if n_gap and k.startswith("theta")
+    }
+    wall = time.perf_counter() - t0
+    results: dict[str, Any] = {
+        "experiment": "pendulum",
+        "budget": cfg.budget,
+        "metric": "episode return in gymnasium Pendulum-v1",
+        "unit": "return (200 steps)",
+        "rows": rows,
+        "rows_100": rows_100,
+        "chosen": chosen,
+        "paper": {"table4_best100": PAPER_100, "table5_10000": PAPER_10K},
+        "gap_to_planner25_100": gaps,
+        "train_wall_s": trained["wall_s"],
+        "wall_s": wall,
+        "config": cfg,
+        "cntrain_version": __version__,
+        "eval_seeds": [cfg.eval_seed, cfg.eval_seed + n_max - 1],
+        "curves": trained["curves"],
+    }
+    notes = [
+        f"budget `{cfg.budget}`; episodes start at `reset(seed={cfg.eval_seed} + e)`; chosen network "
+        f"(selection={cfg.selection}): {chosen}; training wall s: "
+        + ", ".join(f"{k} {v:.0f}" for k, v in trained["wall_s"].items()),
+        "geomean = -exp(mean(log(-return))); the paper's Table 4 is its *best* 100-episode window, "
+        "shown beside our first 100 episodes; our best window over the long run is its own column.",
+        "paper rows: Pendulum-v0 (velocity clipped after the angle update); ours: Pendulum-v1.",
+    ]
+    if gaps:
+        notes.append(
+            f"mean over the first {n_gap} episodes relative to planner25 on the same episodes: "
+            + ", ".join(f"{k} {v:+.1%}" for k, v in gaps.items())
+        )
+    first = _table("First 100 episodes (paper Table 4)", rows_100, PAPER_100, notes, chosen)
+    text = f"# Inverted pendulum (paper Section 4.3)\n\n{first}"
+    if n_max > 100:
+        text += "\n" + _table(f"{n_max} episodes (paper Table 5)", rows, PAPER_10K, [], chosen)
+    _plots(cfg, trained, returns, chosen)
+    atomic_write_text(cfg.out / "table.md", text)
+    write_json(cfg.out / "results.json", results)
+    return results
+
+
+def _plots(
+    cfg: PendulumConfig, trained: dict[str, Any], returns: dict[str, np.ndarray], chosen: str | None
+) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    if trained["curves"]:
+        plot_curves(
+            cfg.out / "curves.png",
+            trained["curves"],
+            "samples seen",
+            "mean 25-step critic (validation)",
+            "Pendulum: training curves",
+        )
+    fig, ax = plt.subplots(figsize=(7, 4.2), dpi=120)
+    lo = min(float(r.min()) for r in returns.values())
+    bins = [float(b) for b in np.linspace(lo, 0, 60)]
+    for name, r in returns.items():
+        if not name.endswith("_replan1"):
+            ax.hist(r, bins=bins, histtype="step", lw=1.3, label=f"{name} ({len(r)})", density=True)
+    ax.set_xlabel("episode return")
+    ax.set_ylabel("density")
+    ax.set_title("Pendulum-v1: distribution of episode returns")
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(cfg.out / "returns_hist.png")
+    plt.close(fig)
+    if chosen is not None:
+        net = trained["cnt"].networks[int(chosen[-1]) - 1]
+        rets, th = task.run_episodes(
+            task.network_planner(net),
+            range(cfg.eval_seed, cfg.eval_seed + 4),
+            apply=cfg.apply,
+            record_theta=True,
+        )
+        assert th is not None
+        fig, ax = plt.subplots(figsize=(7, 4.2), dpi=120)
+        t = np.arange(th.shape[1]) * task.PendulumDynamics().dt
+        for e in range(th.shape[0]):
+            ax.plot(
+                t,
+                np.asarray(task.angle_normalize(torch.as_tensor(th[e]))),
+                label=f"seed {cfg.eval_seed + e}: return {rets[e]:.1f}",
+            )
+        ax.set_xlabel("time (s)")
+        ax.set_ylabel("theta (rad, 0 = upright)")
+        ax.set_title(f"{chosen}: theta(t), 25 planned / {cfg.apply} applied")
+        ax.legend(fontsize=8)
+        fig.tight_layout()
+        fig.savefig(cfg.out / "theta_t.png")
+        plt.close(fig)
