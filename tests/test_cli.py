@@ -54,3 +54,26 @@ def test_bench_step(capsys: pytest.CaptureFixture[str]) -> None:
 
 def test_bench_bad_widths(capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["bench", "step", "--widths", "a,b"]) == 2
+
+
+def test_eval_pendulum_network_and_sb3_model(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    from cntrain.baselines.sb3 import train_sb3
+    from cntrain.experiments import pendulum as exp
+
+    exp.run(exp.config_for("quick", out=tmp_path / "p", hidden=(8,), max_steps=20, eval_every=10, n_val=16,
+                           batch_size=16, quiet=True, episodes=(2,), methods=("cnt",)))
+    capsys.readouterr()
+    assert main(["eval", "pendulum", "--checkpoint", str(tmp_path / "p/checkpoints/cnt.pt"), "--episodes", "3",
+                 "--eval-seed", "5"]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    assert doc["episodes"] == 3 and doc["apply"] == 5 and doc["mean"] < 0
+    train_sb3("sac", steps=50, save=tmp_path / "sac.zip")
+    assert main(["eval", "pendulum", "--checkpoint", str(tmp_path / "sac.zip"), "--episodes", "2"]) == 0
+    assert json.loads(capsys.readouterr().out)["apply"] == 1
+
+
+def test_eval_pendulum_errors(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["eval", "pendulum", "--checkpoint", str(tmp_path / "none.pt")]) == 2
+    assert "does not exist" in capsys.readouterr().err
+    assert main(["eval", "pendulum", "--checkpoint", str(tmp_path / "none.pt"), "--episodes", "0"]) == 2
+    assert "--episodes" in capsys.readouterr().err

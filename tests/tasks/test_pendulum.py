@@ -66,3 +66,45 @@ def test_sampled_states_cover_the_range() -> None:
     th, thdot = pend.obs_to_state(x)
     assert th.min() < -3.0 and th.max() > 3.0 and thdot.abs().max() > 7.9 and thdot.abs().max() <= 8.0
     assert torch.allclose(x[:, 0] ** 2 + x[:, 1] ** 2, torch.ones(5000), atol=1e-5)
+
+
+def test_run_episodes_matches_a_hand_stepped_gymnasium_episode() -> None:
+    def planner(obs: np.ndarray, t: int) -> np.ndarray:  # a torque that depends on state and time
+        return np.tile(np.clip(-obs[:, 2:3] + 0.01 * t, -2, 2), (1, 5)).astype(np.float32)
+
+    returns, theta = pend.run_episodes(planner, [7, 8], apply=5, record_theta=True)
+    assert theta is not None and theta.shape == (2, 201)
+    for e, seed in enumerate([7, 8]):
+        env = gym.make("Pendulum-v1")
+        obs, _ = env.reset(seed=seed)
+        total = 0.0
+        for t0 in range(0, 200, 5):
+            u = planner(obs[None].astype(np.float32), t0)[0]
+            for k in range(5):
+                obs, r, *_ = env.step(u[k:k + 1])
+                total += float(r)
+        assert returns[e] == pytest.approx(total, abs=1e-9)
+        assert theta[e, -1] == pytest.approx(math.atan2(obs[1], obs[0]), abs=1e-6)
+
+
+def test_run_episodes_rejects_bad_apply_and_bad_plans() -> None:
+    with pytest.raises(ValueError, match="divide"):
+        pend.run_episodes(lambda o, t: np.zeros((len(o), 25)), [0], apply=7)
+    with pytest.raises(ValueError, match="planner returned shape"):
+        pend.run_episodes(lambda o, t: np.zeros((len(o), 2)), [0], apply=5)
+
+
+def test_summarize_hand_values() -> None:
+    s = pend.summarize(np.array([-1.0, -4.0]))
+    assert s == {"mean": -2.5, "std": 1.5, "geomean": pytest.approx(-2.0), "episodes": 2}
+    r = np.array([-10.0] * 100 + [-1.0] * 100)
+    assert pend.summarize(r, window=100)["best_window_mean"] == pytest.approx(-1.0)
+
+
+def test_policy_outputs_bounded_torques() -> None:
+    torch.manual_seed(0)
+    net = pend.make_policy(horizon=25)
+    for p in net.parameters():
+        p.data.mul_(50)  # saturate
+    y = net(pend.sample_states(64, torch.Generator().manual_seed(0)))
+    assert y.shape == (64, 25) and float(y.detach().abs().max()) <= 2.0 and float(y.detach().abs().max()) > 1.9

@@ -81,7 +81,7 @@ class DPController:
 
     def __init__(
         self,
-        n_theta: int = 301,
+        n_theta: int = 300,
         n_speed: int = 301,
         n_torques: int = 41,
         steps: int = 200,

@@ -35,7 +35,7 @@ from .common import plot_curves, prepare_out, write_json
 __all__ = ["PendulumConfig", "PAPER_100", "PAPER_10K", "METHODS", "config_for", "run"]
 
 Budget = Literal["quick", "paper"]
-METHODS = ("cnt", "oracle", "ddpg", "td3", "sac", "planner25", "dp")
+METHODS = ("cnt", "oracle", "ddpg", "td3", "sac", "planner", "dp")
 
 # Paper Table 4 (best 100-episode window) and Table 5 (10,000 episodes), Pendulum-v0.
 PAPER_100 = {
@@ -69,7 +69,7 @@ class PendulumConfig:
     episodes: tuple[int, ...] = (100, 10_000)
     """Episode counts to report (paper: 100 for Table 4, 10,000 for Table 5)."""
     methods: tuple[str, ...] = METHODS
-    """Methods to run, from: cnt oracle ddpg td3 sac planner25 dp."""
+    """Methods to run, from: cnt oracle ddpg td3 sac planner dp (planner: row planner<horizon>)."""
     overwrite: bool = False
     """Replace an existing output folder."""
     quiet: bool = False
@@ -105,13 +105,13 @@ class PendulumConfig:
     sb3_steps: int = 20_000
     """Environment steps for DDPG/TD3/SAC (rl-baselines3-zoo: 20,000)."""
     planner_population: int = 400
-    """CEM samples per state and iteration (planner25)."""
+    """CEM samples per state and iteration (true-model planner)."""
     planner_iterations: int = 10
-    """CEM iterations per query (planner25)."""
+    """CEM iterations per query (true-model planner)."""
     planner_episodes: int = 1000
-    """planner25 is scored on at most this many of the episodes (it is slow); its row says how many."""
-    dp_grid: tuple[int, int, int] = (301, 301, 41)
-    """DP grid: angles, speeds, torque levels (401x401 changes the 100-episode mean by 0.14%)."""
+    """The planner is scored on at most this many of the episodes (it is slow); its row says how many."""
+    dp_grid: tuple[int, int, int] = (300, 301, 41)
+    """DP grid: angles (even: 0 and pi on the grid), speeds, torque levels."""
 
 
 BUDGETS: dict[str, dict[str, Any]] = {
@@ -120,7 +120,7 @@ BUDGETS: dict[str, dict[str, Any]] = {
         "max_steps": 40_000,
         "eval_every": 2000,
         "episodes": (100,),
-        "methods": ("cnt", "oracle", "planner25", "dp"),
+        "methods": ("cnt", "oracle", "planner", "dp"),
     },
 }
 
@@ -265,8 +265,8 @@ def _controllers(
                 save=out / "checkpoints" / f"{algo}.zip",
             )
             ctl[algo], trained["wall_s"][algo] = (sb3_planner(model), 1), wall
-    if "planner25" in cfg.methods:
-        ctl["planner25"] = (
+    if "planner" in cfg.methods:
+        ctl[f"planner{cfg.horizon}"] = (
             CEMPlanner(
                 cfg.horizon,
                 cfg.planner_population,
@@ -292,6 +292,7 @@ LABELS = {
     "sac": "SAC (SB3, zoo)",
     "oracle": "gradient oracle (same net, backprop through dynamics)",
     "planner25": "planner25 (true-model CEM, 25/5: the design's ceiling)",
+    "planner50": "planner50 (true-model CEM, 50 planned)",
     "dp": "DP optimum (grid)",
     **{f"theta{i}_replan1": f"theta_{i}, re-planned every step (beyond paper)" for i in (1, 2, 3)},
 }
@@ -339,7 +340,7 @@ def run(cfg: PendulumConfig) -> dict[str, Any]:
         n_max = max(cfg.episodes)
         returns: dict[str, np.ndarray] = {}
         for name, (planner, apply) in ctl.items():
-            n = min(n_max, cfg.planner_episodes) if name == "planner25" else n_max
+            n = min(n_max, cfg.planner_episodes) if name.startswith("planner") else n_max
             returns[name] = task.run_episodes(planner, range(cfg.eval_seed, cfg.eval_seed + n), apply=apply)[
                 0
             ]
@@ -351,9 +352,10 @@ def run(cfg: PendulumConfig) -> dict[str, Any]:
     rows_100 = {k: task.summarize(r[:100]) for k, r in returns.items()}
     chosen = f"theta{trained['cnt'].chosen + 1}" if "cnt" in trained else None
     # each CNT row against the true-model planner on the same (first <= 100) episodes
-    n_gap = min(100, len(returns["planner25"])) if "planner25" in returns else 0
+    ceiling = returns.get(f"planner{cfg.horizon}")
+    n_gap = min(100, len(ceiling)) if ceiling is not None else 0
     gaps = {
-        k: float(r[:n_gap].mean() / returns["planner25"][:n_gap].mean() - 1)
+        k: float(r[:n_gap].mean() / ceiling[:n_gap].mean() - 1)
         for k, r in returns.items()
         if n_gap and k.startswith("theta")
     }
@@ -367,7 +369,7 @@ def run(cfg: PendulumConfig) -> dict[str, Any]:
         "rows_100": rows_100,
         "chosen": chosen,
         "paper": {"table4_best100": PAPER_100, "table5_10000": PAPER_10K},
-        "gap_to_planner25_100": gaps,
+        "gap_to_planner_100": gaps,
         "train_wall_s": trained["wall_s"],
         "wall_s": wall,
         "config": cfg,
@@ -385,7 +387,7 @@ def run(cfg: PendulumConfig) -> dict[str, Any]:
     ]
     if gaps:
         notes.append(
-            f"mean over the first {n_gap} episodes relative to planner25 on the same episodes: "
+            f"mean over the first {n_gap} episodes relative to planner{cfg.horizon} on the same episodes: "
             + ", ".join(f"{k} {v:+.1%}" for k, v in gaps.items())
         )
     first = _table("First 100 episodes (paper Table 4)", rows_100, PAPER_100, notes, chosen)

@@ -1,0 +1,49 @@
+import math
+
+import numpy as np
+import pytest
+import torch
+
+from cntrain.baselines.pendulum_control import CEMPlanner, DPController
+from cntrain.tasks import pendulum as pend
+
+
+def _obs(th: float, w: float) -> np.ndarray:
+    return np.array([[math.cos(th), math.sin(th), w]], dtype=np.float32)
+
+
+def test_dp_values_bound_and_greedy_rollout_matches_value() -> None:
+    dp = DPController(n_theta=120, n_speed=121, n_torques=21, steps=40)  # th = 0 and thdot = 0 on the grid
+    assert float(dp.values.max()) <= 0.0
+    # upright at rest: nothing to pay
+    assert dp.value(_obs(0.0, 0.0), 0)[0] == pytest.approx(0.0, abs=1e-6)
+    # hanging down: the greedy policy's return on the true model is close to the grid's value-to-go
+    x = torch.as_tensor(_obs(math.pi - 0.1, 0.0), dtype=torch.float64)
+    th, w = pend.obs_to_state(x)
+    total = 0.0
+    for t in range(40):
+        u = dp(pend.state_to_obs(th, w).numpy(), t)[:, 0]
+        th, w, r = pend.step(th, w, torch.as_tensor(u, dtype=torch.float64))
+        total += float(r[0])
+    v0 = float(dp.value(_obs(math.pi - 0.1, 0.0), 0)[0])
+    assert total == pytest.approx(v0, rel=0.03)
+    zero = float(pend.rollout(x, torch.zeros(1, 40, dtype=torch.float64))[0][0])
+    assert total > zero + 10
+
+
+def test_dp_rejects_tiny_grids() -> None:
+    with pytest.raises(ValueError, match="grid"):
+        DPController(n_theta=2)
+
+
+def test_cem_plans_beat_zero_and_random_plans_and_are_seeded() -> None:
+    obs = pend.sample_states(8, torch.Generator().manual_seed(0)).numpy()
+    cem = CEMPlanner(population=200, elites=20, iterations=6, seed=3)
+    plan = cem(obs, 0)
+    assert plan.shape == (8, 25) and np.abs(plan).max() <= 2.0
+    x = torch.as_tensor(obs, dtype=torch.float64)
+    ours = pend.rollout(x, torch.as_tensor(plan, dtype=torch.float64))[0]
+    zero = pend.rollout(x, torch.zeros(8, 25, dtype=torch.float64))[0]
+    rand = pend.rollout(x, torch.rand(50, 8, 25, dtype=torch.float64) * 4 - 2)[0].amax(0)
+    assert bool((ours >= zero - 1e-6).all()) and bool((ours >= rand - 1e-6).all())
+    np.testing.assert_array_equal(plan, cem(obs, 0))

@@ -1,0 +1,49 @@
+import json
+from pathlib import Path
+
+import pytest
+
+from cntrain.experiments import pendulum as exp
+
+TINY = dict(hidden=(8, 8), max_steps=60, eval_every=30, n_val=64, batch_size=32, quiet=True, episodes=(3, 120),
+            planner_population=20, planner_iterations=2, planner_episodes=2, dp_grid=(20, 21, 5))
+
+
+def test_writes_results_layout(tmp_path: Path) -> None:
+    cfg = exp.config_for("quick", out=tmp_path / "run", methods=("cnt", "oracle", "planner", "dp"), **TINY)
+    results = exp.run(cfg)
+    out = tmp_path / "run"
+    for name in ("results.json", "table.md", "curves.png", "config.json", "returns_hist.png", "theta_t.png",
+                 "checkpoints/cnt.pt", "checkpoints/oracle.pt"):
+        assert (out / name).is_file(), name
+    doc = json.loads((out / "results.json").read_text())
+    keys = {"theta1", "theta2", "theta3", "oracle", "planner25", "dp"}
+    assert keys <= set(doc["rows"]) and keys <= set(doc["rows_100"])
+    assert {"theta1_replan1", "theta2_replan1", "theta3_replan1"} <= set(doc["rows"])
+    for row in doc["rows"].values():
+        assert set(row) >= {"mean", "std", "geomean", "episodes"} and row["mean"] < 0
+    assert doc["rows"]["theta1"]["episodes"] == 120 and doc["rows_100"]["theta1"]["episodes"] == 100
+    assert doc["rows"]["planner25"]["episodes"] == 2 and "best_window_mean" in doc["rows"]["dp"]
+    assert doc["chosen"] in {"theta1", "theta2", "theta3"}
+    assert doc["paper"]["table5_10000"]["ddpg"]["mean"] == -157.48
+    assert "planner25" in (out / "table.md").read_text() and results["rows"] == doc["rows"]
+
+
+def test_same_seed_same_rows(tmp_path: Path) -> None:
+    kw = {**TINY, "episodes": (5,), "methods": ("cnt",)}
+    a = exp.run(exp.config_for("quick", out=tmp_path / "a", **kw))
+    b = exp.run(exp.config_for("quick", out=tmp_path / "b", **kw))
+    assert a["rows"] == b["rows"]
+
+
+@pytest.mark.parametrize(("override", "message"), [
+    ({"methods": ("cnt", "ppo")}, "unknown"),
+    ({"apply": 7}, "divide"),
+    ({"apply": 30}, "apply"),
+    ({"episodes": (0,)}, "episodes"),
+    ({"lr_final": 1.0}, "lr-final"),
+])
+def test_bad_config_fails_before_any_work(tmp_path: Path, override: dict[str, object], message: str) -> None:
+    with pytest.raises(ValueError, match=message):
+        exp.run(exp.config_for("quick", out=tmp_path / "run", **override))
+    assert not (tmp_path / "run").exists()
