@@ -5,8 +5,20 @@ import pytest
 
 from cntrain.cli import main
 
-TINY = ["--hidden", "8", "8", "--max-steps", "60", "--eval-every", "30", "--n-val", "100", "--n-test", "200",
-        "--quiet"]
+TINY = [
+    "--hidden",
+    "8",
+    "8",
+    "--max-steps",
+    "60",
+    "--eval-every",
+    "30",
+    "--n-val",
+    "100",
+    "--n-test",
+    "200",
+    "--quiet",
+]
 
 
 def test_reproduce_griewank(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
@@ -19,12 +31,18 @@ def test_reproduce_griewank(tmp_path: Path, capsys: pytest.CaptureFixture[str]) 
 
 @pytest.mark.parametrize(
     "args, msg",
-    [(["--budget", "huge"], "unknown budget"), (["--lr", "0"], "--lr"), (["--n-networks", "1"], "n-networks"),
-     (["--batch-size", "0"], "batch-size"), (["--lr", "abc"], "could not convert"),
-     (["--no-such-flag"], "Unrecognized options")],
+    [
+        (["--budget", "huge"], "unknown budget"),
+        (["--lr", "0"], "--lr"),
+        (["--n-networks", "1"], "n-networks"),
+        (["--batch-size", "0"], "batch-size"),
+        (["--lr", "abc"], "could not convert"),
+        (["--no-such-flag"], "Unrecognized options"),
+    ],
 )
-def test_bad_arguments_exit_2_with_one_line(tmp_path: Path, capsys: pytest.CaptureFixture[str],
-                                            args: list[str], msg: str) -> None:
+def test_bad_arguments_exit_2_with_one_line(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], args: list[str], msg: str
+) -> None:
     code = main(["reproduce", "griewank", "--out", str(tmp_path / "r"), *TINY, *args])
     err = capsys.readouterr().err.strip()
     assert code == 2 and msg in err and "\n" not in err
@@ -47,8 +65,15 @@ def test_unknown_experiment_exits_2() -> None:
 def test_bench_step(capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["bench", "step", "--widths", "8", "--repeats", "1"]) == 0
     row = json.loads(capsys.readouterr().out)["rows"][0]
-    assert {"width", "supervised_ms", "cnt_stacked_ms", "cnt_loop_ms", "critic_ms", "ratio_stacked",
-            "ratio_loop"} <= set(row)
+    assert {
+        "width",
+        "supervised_ms",
+        "cnt_stacked_ms",
+        "cnt_loop_ms",
+        "critic_ms",
+        "ratio_stacked",
+        "ratio_loop",
+    } <= set(row)
     assert row["width"] == 8 and row["cnt_stacked_ms"] > 0
 
 
@@ -60,11 +85,36 @@ def test_eval_pendulum_network_and_sb3_model(tmp_path: Path, capsys: pytest.Capt
     from cntrain.baselines.sb3 import train_sb3
     from cntrain.experiments import pendulum as exp
 
-    exp.run(exp.config_for("quick", out=tmp_path / "p", hidden=(8,), max_steps=20, eval_every=10, n_val=16,
-                           batch_size=16, quiet=True, episodes=(2,), methods=("cnt",)))
+    exp.run(
+        exp.config_for(
+            "quick",
+            out=tmp_path / "p",
+            hidden=(8,),
+            max_steps=20,
+            eval_every=10,
+            n_val=16,
+            batch_size=16,
+            quiet=True,
+            episodes=(2,),
+            methods=("cnt",),
+        )
+    )
     capsys.readouterr()
-    assert main(["eval", "pendulum", "--checkpoint", str(tmp_path / "p/checkpoints/cnt.pt"), "--episodes", "3",
-                 "--eval-seed", "5"]) == 0
+    assert (
+        main(
+            [
+                "eval",
+                "pendulum",
+                "--checkpoint",
+                str(tmp_path / "p/checkpoints/cnt.pt"),
+                "--episodes",
+                "3",
+                "--eval-seed",
+                "5",
+            ]
+        )
+        == 0
+    )
     doc = json.loads(capsys.readouterr().out)
     assert doc["episodes"] == 3 and doc["apply"] == 5 and doc["mean"] < 0
     train_sb3("sac", steps=50, save=tmp_path / "sac.zip")

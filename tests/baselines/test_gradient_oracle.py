@@ -6,9 +6,16 @@ from cntrain.tasks import pendulum as pend
 
 def test_oracle_improves_the_pendulum_return() -> None:
     x_val = pend.sample_states(256, torch.Generator().manual_seed(1))
-    res = train_gradient_oracle(lambda: pend.make_policy(horizon=10), pend.sample_states,
-                                lambda x, y: pend.rollout(x, y)[0], max_steps=300, val_inputs=x_val,
-                                eval_every=100, lr=3e-3, quiet=True)
+    res = train_gradient_oracle(
+        lambda: pend.make_policy(horizon=10),
+        pend.sample_states,
+        lambda x, y: pend.rollout(x, y)[0],
+        max_steps=300,
+        val_inputs=x_val,
+        eval_every=100,
+        lr=3e-3,
+        quiet=True,
+    )
     first, best = res.history.val_score[0][0], res.best_val
     torch.manual_seed(0)
     init = float(pend.rollout(x_val, pend.make_policy(horizon=10)(x_val))[0].mean())

@@ -14,8 +14,13 @@ def test_zoo_hyperparameters_for_pendulum() -> None:
 
 def test_train_save_load_round_trip(tmp_path: Path) -> None:
     seen: list[int] = []
-    model, wall = train_sb3("ddpg", seed=0, steps=300, save=tmp_path / "ddpg.zip",
-                            callback=(100, lambda m, s: seen.append(s) is not None))
+    model, wall = train_sb3(
+        "ddpg",
+        seed=0,
+        steps=300,
+        save=tmp_path / "ddpg.zip",
+        callback=(100, lambda m, s: seen.append(s) is not None),
+    )
     assert wall > 0 and seen == [100, 200, 300]
     obs = np.array([[1.0, 0.0, 0.5], [0.0, 1.0, -3.0]], dtype=np.float32)
     again = load_sb3(tmp_path / "ddpg.zip")

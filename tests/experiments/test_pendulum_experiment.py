@@ -5,16 +5,35 @@ import pytest
 
 from cntrain.experiments import pendulum as exp
 
-TINY = dict(hidden=(8, 8), max_steps=60, eval_every=30, n_val=64, batch_size=32, quiet=True, episodes=(3, 120),
-            planner_population=20, planner_iterations=2, planner_episodes=2, dp_grid=(20, 21, 5))
+TINY = dict(
+    hidden=(8, 8),
+    max_steps=60,
+    eval_every=30,
+    n_val=64,
+    batch_size=32,
+    quiet=True,
+    episodes=(3, 120),
+    planner_population=20,
+    planner_iterations=2,
+    planner_episodes=2,
+    dp_grid=(20, 21, 5),
+)
 
 
 def test_writes_results_layout(tmp_path: Path) -> None:
     cfg = exp.config_for("quick", out=tmp_path / "run", methods=("cnt", "oracle", "planner", "dp"), **TINY)
     results = exp.run(cfg)
     out = tmp_path / "run"
-    for name in ("results.json", "table.md", "curves.png", "config.json", "returns_hist.png", "theta_t.png",
-                 "checkpoints/cnt.pt", "checkpoints/oracle.pt"):
+    for name in (
+        "results.json",
+        "table.md",
+        "curves.png",
+        "config.json",
+        "returns_hist.png",
+        "theta_t.png",
+        "checkpoints/cnt.pt",
+        "checkpoints/oracle.pt",
+    ):
         assert (out / name).is_file(), name
     doc = json.loads((out / "results.json").read_text())
     keys = {"theta1", "theta2", "theta3", "oracle", "planner25", "dp"}
@@ -36,13 +55,16 @@ def test_same_seed_same_rows(tmp_path: Path) -> None:
     assert a["rows"] == b["rows"]
 
 
-@pytest.mark.parametrize(("override", "message"), [
-    ({"methods": ("cnt", "ppo")}, "unknown"),
-    ({"apply": 7}, "divide"),
-    ({"apply": 30}, "apply"),
-    ({"episodes": (0,)}, "episodes"),
-    ({"lr_final": 1.0}, "lr-final"),
-])
+@pytest.mark.parametrize(
+    ("override", "message"),
+    [
+        ({"methods": ("cnt", "ppo")}, "unknown"),
+        ({"apply": 7}, "divide"),
+        ({"apply": 30}, "apply"),
+        ({"episodes": (0,)}, "episodes"),
+        ({"lr_final": 1.0}, "lr-final"),
+    ],
+)
 def test_bad_config_fails_before_any_work(tmp_path: Path, override: dict[str, object], message: str) -> None:
     with pytest.raises(ValueError, match=message):
         exp.run(exp.config_for("quick", out=tmp_path / "run", **override))

@@ -17,9 +17,11 @@ def test_matches_gymnasium_step_by_step_with_clipping() -> None:
         u = rng.uniform(-4, 4)  # torques beyond +-2 exercise the clip
         env.state = np.array([th, thdot])
         _, reward, *_ = env.step(np.array([u], dtype=np.float32))
-        new_th, new_thdot, r = pend.step(torch.tensor(th, dtype=torch.float64),
-                                         torch.tensor(thdot, dtype=torch.float64),
-                                         torch.tensor(float(np.float32(u)), dtype=torch.float64))
+        new_th, new_thdot, r = pend.step(
+            torch.tensor(th, dtype=torch.float64),
+            torch.tensor(thdot, dtype=torch.float64),
+            torch.tensor(float(np.float32(u)), dtype=torch.float64),
+        )
         assert float(new_th) == pytest.approx(env.state[0], abs=1e-5)
         assert float(new_thdot) == pytest.approx(env.state[1], abs=1e-5)
         assert float(r) == pytest.approx(reward, abs=1e-5)
@@ -81,7 +83,7 @@ def test_run_episodes_matches_a_hand_stepped_gymnasium_episode() -> None:
         for t0 in range(0, 200, 5):
             u = planner(obs[None].astype(np.float32), t0)[0]
             for k in range(5):
-                obs, r, *_ = env.step(u[k:k + 1])
+                obs, r, *_ = env.step(u[k : k + 1])
                 total += float(r)
         assert returns[e] == pytest.approx(total, abs=1e-9)
         assert theta[e, -1] == pytest.approx(math.atan2(obs[1], obs[0]), abs=1e-6)
@@ -107,4 +109,6 @@ def test_policy_outputs_bounded_torques() -> None:
     for p in net.parameters():
         p.data.mul_(50)  # saturate
     y = net(pend.sample_states(64, torch.Generator().manual_seed(0)))
-    assert y.shape == (64, 25) and float(y.detach().abs().max()) <= 2.0 and float(y.detach().abs().max()) > 1.9
+    assert (
+        y.shape == (64, 25) and float(y.detach().abs().max()) <= 2.0 and float(y.detach().abs().max()) > 1.9
+    )
