@@ -11,6 +11,7 @@ import argparse
 import contextlib
 import io
 import json
+import re
 import sys
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -37,8 +38,20 @@ def _budget(args: Sequence[str], default: str) -> str:
     return default
 
 
+def _split_lists(args: list[str]) -> list[str]:
+    """``--episodes 100,10000`` -> ``--episodes 100 10000`` (comma lists of numbers, as the docs write)."""
+    out: list[str] = []
+    for a in args:
+        if "," in a and not a.startswith("-") and re.fullmatch(r"[0-9.eE+-]+(,[0-9.eE+-]+)+", a):
+            out += a.split(",")
+        else:
+            out.append(a)
+    return out
+
+
 def _parse(cls: type, args: list[str], default: Any, prog: str) -> Any:
     """tyro parsing, with its boxed error messages turned into one line (exit 2)."""
+    args = _split_lists(args)
     captured = io.StringIO()
     try:
         with contextlib.redirect_stderr(captured):

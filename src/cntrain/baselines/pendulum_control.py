@@ -16,6 +16,7 @@ return torques ``[E, H]`` (a ``pendulum.Planner``).
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -120,6 +121,18 @@ class DPController:
         """``Q(s, u)`` for states ``[...]`` and every torque: ``[..., n_torques]``."""
         th2, w2, r = pendulum.step(th[..., None], w[..., None], self.torques, self.dyn)
         return r + self._interp(v_next, th2, w2)
+
+    def terminal(self, steps_to_go: int) -> Callable[[Tensor, Tensor], Tensor]:
+        """The optimal value with ``steps_to_go`` steps left, as a terminal value for
+        the CNT critic: ``(th [...], thdot [...]) -> [...]``."""
+        if not 0 <= steps_to_go <= self.steps:
+            raise ValueError(f"steps_to_go must be in [0, {self.steps}], got {steps_to_go}")
+        v = self.values[self.steps - steps_to_go]
+
+        def value(th: Tensor, thdot: Tensor) -> Tensor:
+            return self._interp(v, th.double(), thdot.double())
+
+        return value
 
     def value(self, obs: np.ndarray, t: int = 0) -> np.ndarray:
         """Interpolated optimal value-to-go ``V_t`` at observations ``[E, 3]``."""

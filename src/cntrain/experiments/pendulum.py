@@ -90,7 +90,7 @@ class PendulumConfig:
     """Learning-rate schedule (cosine decay to lr_final: see the README's ablation)."""
     lr_final: float = 5e-5
     """Final learning rate of the cosine schedule."""
-    max_steps: int = 150_000
+    max_steps: int = 100_000
     """Training steps for CNT and the oracle."""
     eval_every: int = 2500
     """Steps between validations (mean 25-step critic on held-out states)."""
@@ -100,6 +100,11 @@ class PendulumConfig:
     """Network kept for inference ("chosen"): best on validation, random (paper) or ensemble average."""
     n_val: int = 2000
     """Held-out validation states."""
+    terminal_value: Literal["none", "dp"] = "none"
+    """Beyond the paper: add a terminal value to the critic; dp = the DP grid's optimal value with
+    terminal_steps_to_go steps left (model-based, needs the 2-D state grid)."""
+    terminal_steps_to_go: int = 175
+    """Steps to go of the DP value used as terminal value (200 - horizon: after the first plan)."""
     replan_every_step: bool = True
     """Also score the CNT networks re-planning after every torque (beyond the paper: rows thetaK_replan1)."""
     sb3_steps: int = 20_000
@@ -161,6 +166,8 @@ def validate(cfg: PendulumConfig) -> None:
             "planner population > 1, iterations >= 1",
         ),
         (len(cfg.dp_grid) == 3 and min(cfg.dp_grid) >= 3, "--dp-grid needs three sizes >= 3"),
+        (cfg.terminal_value in ("none", "dp"), "--terminal-value must be none or dp"),
+        (0 <= cfg.terminal_steps_to_go <= 200, "--terminal-steps-to-go must be in [0, 200]"),
     ]
     for ok, msg in checks:
         if not ok:
@@ -171,13 +178,14 @@ def _sampler(cfg: PendulumConfig) -> Callable[[int, torch.Generator], torch.Tens
     return lambda b, gen: task.sample_states(b, gen, max_speed=cfg.train_speed)
 
 
-def _objective(x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
-    """Differentiable 25-step return for the oracle: ``x: [B, 3]``, ``y: [B, H] -> [B]``."""
-    return task.rollout(x, y)[0]
+def _train(cfg: PendulumConfig, out: Path, dp: DPController | None) -> dict[str, Any]:
+    """Train CNT and the oracle (as configured); returns networks, histories, wall times.
 
-
-def _train(cfg: PendulumConfig, out: Path) -> dict[str, Any]:
-    """Train CNT and the oracle (as configured); returns networks, histories, wall times."""
+    Both maximise the same score: the H-step return (plus the DP terminal value with
+    ``terminal_value="dp"``); CNT only ranks it, the oracle backpropagates through it."""
+    use_dp = dp is not None and cfg.terminal_value == "dp"
+    terminal = dp.terminal(cfg.terminal_steps_to_go) if dp is not None and use_dp else None
+    critic = task.make_critic(terminal=terminal)  # x: [B, 3], y: [..., B, H] -> [..., B]
     x_val = task.sample_states(
         cfg.n_val, torch.Generator().manual_seed(1_000_003 + cfg.seed), max_speed=cfg.train_speed
     )
@@ -186,7 +194,7 @@ def _train(cfg: PendulumConfig, out: Path) -> dict[str, Any]:
     if "cnt" in cfg.methods:
         trainer = CollaborativeTrainer(
             model,
-            task.make_critic(),
+            critic,
             n_networks=cfg.n_networks,
             selection=cfg.selection,
             quiet=cfg.quiet,
@@ -215,7 +223,7 @@ def _train(cfg: PendulumConfig, out: Path) -> dict[str, Any]:
         orc = train_gradient_oracle(
             model,
             _sampler(cfg),
-            _objective,
+            critic,
             max_steps=cfg.max_steps,
             val_inputs=x_val,
             eval_every=cfg.eval_every,
@@ -243,7 +251,7 @@ def _train(cfg: PendulumConfig, out: Path) -> dict[str, Any]:
 
 
 def _controllers(
-    cfg: PendulumConfig, trained: dict[str, Any], out: Path
+    cfg: PendulumConfig, trained: dict[str, Any], out: Path, dp: DPController | None
 ) -> dict[str, tuple[task.Planner, int]]:
     """Every method as ``(planner, apply)``; SB3 models are trained here (zoo settings)."""
     ctl: dict[str, tuple[task.Planner, int]] = {}
@@ -276,10 +284,8 @@ def _controllers(
             ),
             cfg.apply,
         )
-    if "dp" in cfg.methods:
-        t0 = time.perf_counter()
-        ctl["dp"] = (DPController(*cfg.dp_grid), 1)
-        trained["wall_s"]["dp"] = time.perf_counter() - t0
+    if "dp" in cfg.methods and dp is not None:
+        ctl["dp"] = (dp, 1)
     return ctl
 
 
@@ -335,8 +341,13 @@ def run(cfg: PendulumConfig) -> dict[str, Any]:
     (cfg.out / "checkpoints").mkdir(exist_ok=True)
     t0 = time.perf_counter()
     try:
-        trained = _train(cfg, cfg.out)
-        ctl = _controllers(cfg, trained, cfg.out)
+        t_dp = time.perf_counter()
+        dp = DPController(*cfg.dp_grid) if "dp" in cfg.methods or cfg.terminal_value == "dp" else None
+        t_dp = time.perf_counter() - t_dp
+        trained = _train(cfg, cfg.out, dp)
+        if dp is not None:
+            trained["wall_s"]["dp"] = t_dp
+        ctl = _controllers(cfg, trained, cfg.out, dp)
         n_max = max(cfg.episodes)
         returns: dict[str, np.ndarray] = {}
         for name, (planner, apply) in ctl.items():
@@ -355,7 +366,7 @@ def run(cfg: PendulumConfig) -> dict[str, Any]:
     ceiling = returns.get(f"planner{cfg.horizon}")
     n_gap = min(100, len(ceiling)) if ceiling is not None else 0
     gaps = {
-        k: float(r[:n_gap].mean() / ceiling[:n_gap].mean() - 1)
+        k: float(r[:n_gap].mean() / ceiling[:n_gap].mean() - 1)  # type: ignore[index]
         for k, r in returns.items()
         if n_gap and k.startswith("theta")
     }

@@ -97,12 +97,19 @@ def rollout(obs: Tensor, actions: Tensor, dyn: PendulumDynamics = PendulumDynami
     return total, th, thdot
 
 
-def make_critic(dyn: PendulumDynamics = PendulumDynamics()) -> Callable[[Tensor, Tensor], Tensor]:
+def make_critic(
+    dyn: PendulumDynamics = PendulumDynamics(), terminal: Callable[[Tensor, Tensor], Tensor] | None = None
+) -> Callable[[Tensor, Tensor], Tensor]:
     """CNT critic: the summed reward of each network's torque sequence from the
-    input state: ``x: [B, 3]``, ``y: [N, B, H] -> [N, B]`` (paper Section 4.3)."""
+    input state: ``x: [B, 3]``, ``y: [N, B, H] -> [N, B]`` (paper Section 4.3).
+
+    ``terminal(th [...], thdot [...]) -> [...]`` (beyond the paper) adds a value for
+    the state the sequence ends in, so a short plan is scored for where it leaves
+    the pendulum, not only for the H rewards on the way."""
 
     def pendulum_return(x: Tensor, y: Tensor) -> Tensor:
-        return rollout(x, y, dyn)[0]
+        total, th, thdot = rollout(x, y, dyn)
+        return total if terminal is None else total + terminal(th, thdot).to(total.dtype)
 
     return pendulum_return
 
