@@ -100,6 +100,9 @@ class PendulumConfig:
     """Network kept for inference ("chosen"): best on validation, random (paper) or ensemble average."""
     n_val: int = 2000
     """Held-out validation states."""
+    rank_on: Literal["torques", "raw"] = "torques"
+    """Where Eq. 1-3 act: torques (2 tanh inside the network) or raw pre-tanh outputs (ablation;
+    the critic and the evaluation apply 2 tanh, checkpoints hold the raw networks)."""
     terminal_value: Literal["none", "dp"] = "none"
     """Beyond the paper: add a terminal value to the critic; dp = the DP grid's optimal value with
     terminal_steps_to_go steps left (model-based, needs the 2-D state grid)."""
@@ -167,6 +170,7 @@ def validate(cfg: PendulumConfig) -> None:
         ),
         (len(cfg.dp_grid) == 3 and min(cfg.dp_grid) >= 3, "--dp-grid needs three sizes >= 3"),
         (cfg.terminal_value in ("none", "dp"), "--terminal-value must be none or dp"),
+        (cfg.rank_on in ("torques", "raw"), "--rank-on must be torques or raw"),
         (0 <= cfg.terminal_steps_to_go <= 200, "--terminal-steps-to-go must be in [0, 200]"),
     ]
     for ok, msg in checks:
@@ -189,7 +193,10 @@ def _train(cfg: PendulumConfig, out: Path, dp: DPController | None) -> dict[str,
     x_val = task.sample_states(
         cfg.n_val, torch.Generator().manual_seed(1_000_003 + cfg.seed), max_speed=cfg.train_speed
     )
-    model = lambda: task.make_policy(cfg.hidden, cfg.horizon)  # noqa: E731
+    model = lambda: task.make_policy(cfg.hidden, cfg.horizon, cfg.rank_on == "torques")  # noqa: E731
+    if cfg.rank_on == "raw":  # the critic bounds the raw outputs itself (ablation)
+        squash, score = task.bound_torques(), critic
+        critic = lambda x, y: score(x, squash(y))  # noqa: E731
     got: dict[str, Any] = {"curves": {}, "wall_s": {}}
     if "cnt" in cfg.methods:
         trainer = CollaborativeTrainer(
@@ -216,6 +223,8 @@ def _train(cfg: PendulumConfig, out: Path, dp: DPController | None) -> dict[str,
         )
         if res.stop_reason == "interrupted":
             raise KeyboardInterrupt(f"checkpoint saved to {out / 'checkpoints' / 'cnt.pt'}")
+        if cfg.rank_on == "raw":  # deploy raw networks with the same bound the critic applied
+            res.networks = [torch.nn.Sequential(net, task.bound_torques()) for net in res.networks]
         got["cnt"], got["wall_s"]["cnt"] = res, res.wall_s
         for i in range(cfg.n_networks):
             got["curves"][f"theta{i + 1}"] = (res.history.samples, [r[i] for r in res.history.val_score])
@@ -245,7 +254,8 @@ def _train(cfg: PendulumConfig, out: Path, dp: DPController | None) -> dict[str,
             },
             out / "checkpoints" / "oracle.pt",
         )
-        got["oracle"], got["wall_s"]["oracle"] = orc.network, orc.wall_s
+        deployed = torch.nn.Sequential(orc.network, task.bound_torques()) if cfg.rank_on == "raw" else orc.network
+        got["oracle"], got["wall_s"]["oracle"] = deployed, orc.wall_s
         got["curves"]["oracle"] = (orc.history.samples, [r[0] for r in orc.history.val_score])
     return got
 

@@ -27,7 +27,7 @@ from torch import Tensor
 
 __all__ = ["PendulumDynamics", "angle_normalize", "obs_to_state", "state_to_obs", "step", "rollout",
            "make_critic", "sample_states", "Planner", "run_episodes", "network_planner", "summarize",
-           "make_policy"]
+           "make_policy", "bound_torques"]
 
 
 @dataclass(frozen=True)
@@ -183,13 +183,23 @@ def summarize(returns: np.ndarray, window: int = 100) -> dict[str, float]:
     return out
 
 
-def make_policy(hidden: Sequence[int] = (30, 30, 30), horizon: int = 25,
+def make_policy(hidden: Sequence[int] = (30, 30, 30), horizon: int = 25, bounded: bool = True,
                 dyn: PendulumDynamics = PendulumDynamics()) -> torch.nn.Module:
     """The paper's policy: state ``[B, 3]`` -> next ``horizon`` torques ``[B, horizon]``.
 
-    Three hidden ReLU layers of 30 (paper Section 4.3); the output layer is
-    ``max_torque * tanh(linear)``, so every torque lies in [-2, 2] and Eq. 1-3 act on
-    the bounded torques the critic scores."""
-    from ..nets import Affine, mlp
+    Three hidden ReLU layers of 30 (paper Section 4.3).  ``bounded``: the output
+    layer is ``max_torque * tanh(linear)``, so every torque lies in [-2, 2] and
+    Eq. 1-3 act on the bounded torques the critic scores.  ``bounded=False`` (for
+    the ablation): raw linear outputs; pair it with ``bound_torques`` in the critic
+    and at test time, so Eq. 1-3 act on the raw outputs instead."""
+    from ..nets import mlp
 
-    return torch.nn.Sequential(*mlp(3, list(hidden), horizon), torch.nn.Tanh(), Affine(dyn.max_torque))
+    net = mlp(3, list(hidden), horizon)
+    return torch.nn.Sequential(*net, *bound_torques(dyn)) if bounded else net
+
+
+def bound_torques(dyn: PendulumDynamics = PendulumDynamics()) -> torch.nn.Sequential:
+    """``y -> max_torque * tanh(y)``, elementwise."""
+    from ..nets import Affine
+
+    return torch.nn.Sequential(torch.nn.Tanh(), Affine(dyn.max_torque))
