@@ -254,8 +254,9 @@ def _train(cfg: PendulumConfig, out: Path, dp: DPController | None) -> dict[str,
             },
             out / "checkpoints" / "oracle.pt",
         )
-        deployed = torch.nn.Sequential(orc.network, task.bound_torques()) if cfg.rank_on == "raw" else orc.network
-        got["oracle"], got["wall_s"]["oracle"] = deployed, orc.wall_s
+        net = orc.network
+        got["oracle"] = torch.nn.Sequential(net, task.bound_torques()) if cfg.rank_on == "raw" else net
+        got["wall_s"]["oracle"] = orc.wall_s
         got["curves"]["oracle"] = (orc.history.samples, [r[0] for r in orc.history.val_score])
     return got
 
