@@ -13,6 +13,7 @@ gymnasium's ``Pendulum-v1`` on the same initial states ``reset(seed=eval_seed + 
 from __future__ import annotations
 
 import dataclasses
+import json
 import math
 import shutil
 import time
@@ -110,6 +111,8 @@ class PendulumConfig:
     """Steps to go of the DP value used as terminal value (200 - horizon: after the first plan)."""
     replan_every_step: bool = True
     """Also score the CNT networks re-planning after every torque (beyond the paper: rows thetaK_replan1)."""
+    sb3_dir: Path | None = None
+    """Folder for the SB3 models: reuse <algo>.zip (+ .json) found there, else train and save there."""
     sb3_steps: int = 20_000
     """Environment steps for DDPG/TD3/SAC (rl-baselines3-zoo: 20,000)."""
     planner_population: int = 400
@@ -275,15 +278,7 @@ def _controllers(
         ctl["oracle"] = (task.network_planner(trained["oracle"]), cfg.apply)
     for algo in ("ddpg", "td3", "sac"):
         if algo in cfg.methods:
-            from ..baselines.sb3 import sb3_planner, train_sb3
-
-            model, wall = train_sb3(
-                algo,
-                seed=cfg.seed,
-                steps=cfg.sb3_steps,
-                save=out / "checkpoints" / f"{algo}.zip",
-            )
-            ctl[algo], trained["wall_s"][algo] = (sb3_planner(model), 1), wall
+            ctl[algo], trained["wall_s"][algo] = _sb3(cfg, algo, out)
     if "planner" in cfg.methods:
         ctl[f"planner{cfg.horizon}"] = (
             CEMPlanner(
@@ -298,6 +293,25 @@ def _controllers(
     if "dp" in cfg.methods and dp is not None:
         ctl["dp"] = (dp, 1)
     return ctl
+
+
+def _sb3(cfg: PendulumConfig, algo: str, out: Path) -> tuple[tuple[task.Planner, int], float]:
+    """Train (zoo settings) or, with ``--sb3-dir`` holding ``<algo>.zip``, reuse an SB3 model."""
+    from ..baselines.sb3 import load_sb3, sb3_planner, train_sb3
+
+    folder = cfg.sb3_dir or out / "checkpoints"
+    folder.mkdir(parents=True, exist_ok=True)
+    path, meta = folder / f"{algo}.zip", folder / f"{algo}.json"
+    if cfg.sb3_dir is not None and path.is_file() and meta.is_file():
+        info = json.loads(meta.read_text())
+        if info.get("seed") != cfg.seed or info.get("steps") != cfg.sb3_steps:
+            raise ValueError(f"{path} was trained with {info}; this run asks for seed {cfg.seed}, "
+                             f"{cfg.sb3_steps} steps -- use another --sb3-dir")
+        return (sb3_planner(load_sb3(path)), 1), float(info["wall_s"])
+    model, wall = train_sb3(algo, seed=cfg.seed, steps=cfg.sb3_steps, save=path)  # type: ignore[arg-type]
+    info = {"algo": algo, "seed": cfg.seed, "steps": cfg.sb3_steps, "wall_s": wall}
+    atomic_write_text(meta, json.dumps(info))
+    return (sb3_planner(model), 1), wall
 
 
 LABELS = {
