@@ -47,3 +47,16 @@ def test_cem_plans_beat_zero_and_random_plans_and_are_seeded() -> None:
     rand = pend.rollout(x, torch.rand(50, 8, 25, dtype=torch.float64) * 4 - 2)[0].amax(0)
     assert bool((ours >= zero - 1e-6).all()) and bool((ours >= rand - 1e-6).all())
     np.testing.assert_array_equal(plan, cem(obs, 0))
+
+
+def test_dp_terminal_value_is_the_value_with_that_many_steps_to_go() -> None:
+    dp = DPController(n_theta=40, n_speed=41, n_torques=5, steps=30)
+    obs = pend.sample_states(16, torch.Generator().manual_seed(2)).numpy()
+    th, w = pend.obs_to_state(torch.as_tensor(obs))
+    np.testing.assert_allclose(dp.terminal(10)(th, w).numpy(), dp.value(obs, 20), rtol=1e-6)
+    critic = pend.make_critic(terminal=dp.terminal(10))
+    y = torch.rand(2, 16, 25) * 4 - 2
+    total, th2, w2 = pend.rollout(torch.as_tensor(obs), y)
+    torch.testing.assert_close(critic(torch.as_tensor(obs), y), total + dp.terminal(10)(th2, w2).float())
+    with pytest.raises(ValueError, match="steps_to_go"):
+        dp.terminal(31)

@@ -69,3 +69,21 @@ def test_bad_config_fails_before_any_work(tmp_path: Path, override: dict[str, ob
     with pytest.raises(ValueError, match=message):
         exp.run(exp.config_for("quick", out=tmp_path / "run", **override))
     assert not (tmp_path / "run").exists()
+
+
+def test_terminal_value_and_raw_ranking_options_run(tmp_path: Path) -> None:
+    kw = {**TINY, "episodes": (4,), "methods": ("cnt", "oracle")}
+    doc = exp.run(exp.config_for("quick", out=tmp_path / "t", terminal_value="dp", rank_on="raw", **kw))
+    assert doc["train_wall_s"]["dp"] > 0 and "dp" not in doc["rows"]  # built for the critic, not scored
+    assert all(doc["rows"][k]["mean"] < 0 for k in ("theta1", "oracle"))
+
+
+def test_sb3_dir_is_reused_and_checked(tmp_path: Path) -> None:
+    kw = {**TINY, "episodes": (2,), "methods": ("sac",), "sb3_steps": 40, "sb3_dir": tmp_path / "sb3"}
+    a = exp.run(exp.config_for("quick", out=tmp_path / "a", **kw))
+    stamp = (tmp_path / "sb3" / "sac.zip").stat().st_mtime_ns
+    b = exp.run(exp.config_for("quick", out=tmp_path / "b", **kw))
+    assert (tmp_path / "sb3" / "sac.zip").stat().st_mtime_ns == stamp  # loaded, not retrained
+    assert a["rows"]["sac"] == b["rows"]["sac"] and a["train_wall_s"]["sac"] == b["train_wall_s"]["sac"]
+    with pytest.raises(ValueError, match="another --sb3-dir"):
+        exp.run(exp.config_for("quick", out=tmp_path / "c", **{**kw, "sb3_steps": 50}))
