@@ -6,7 +6,7 @@ from torch import nn
 
 import cntrain
 from cntrain.core.critic import CriticError
-from cntrain.core.trainer import lr_at
+from cntrain.core.trainer import CollaborativeTrainer, lr_at
 
 
 def target(x: torch.Tensor) -> torch.Tensor:
@@ -25,8 +25,15 @@ X_VAL = torch.linspace(-1, 1, 257).unsqueeze(1)
 
 
 def make(**kw) -> cntrain.CollaborativeTrainer:
-    args = dict(model=lambda: cntrain.mlp(1, [32, 32], 1), critic=critic, n_networks=3, lr=3e-3,
-                batch_size=64, seed=0, quiet=True)
+    args = dict(
+        model=lambda: cntrain.mlp(1, [32, 32], 1),
+        critic=critic,
+        n_networks=3,
+        lr=3e-3,
+        batch_size=64,
+        seed=0,
+        quiet=True,
+    )
     args.update(kw)
     return cntrain.CollaborativeTrainer(**args)
 
@@ -104,8 +111,9 @@ def test_checkpoint_errors(tmp_path: Path) -> None:
         cntrain.load(tmp_path / "foreign.pt")
     with pytest.raises(ValueError, match="other settings"):
         make(lr=1e-3).restore(tmp_path / "ok.pt")
-    other = cntrain.CollaborativeTrainer(lambda: cntrain.mlp(1, [8], 1), critic, lr=3e-3,
-                                         batch_size=64, quiet=True)
+    other = cntrain.CollaborativeTrainer(
+        lambda: cntrain.mlp(1, [8], 1), critic, lr=3e-3, batch_size=64, quiet=True
+    )
     with pytest.raises(ValueError, match="architecture"):
         other.restore(tmp_path / "ok.pt")
     assert not list(tmp_path.glob(".*.tmp"))  # atomic writes leave no temp files
@@ -170,9 +178,15 @@ def test_interrupt_saves_checkpoint(tmp_path: Path) -> None:
 
 @pytest.mark.parametrize(
     "kw, msg",
-    [({"n_networks": 1}, "n_networks"), ({"lr": 0.0}, "lr"), ({"batch_size": 0}, "batch_size"),
-     ({"lr_schedule": "step"}, "lr_schedule"), ({"selection": "vote"}, "selection"),
-     ({"nonfinite": "skip"}, "nonfinite"), ({"critic": 3}, "critic")],
+    [
+        ({"n_networks": 1}, "n_networks"),
+        ({"lr": 0.0}, "lr"),
+        ({"batch_size": 0}, "batch_size"),
+        ({"lr_schedule": "step"}, "lr_schedule"),
+        ({"selection": "vote"}, "selection"),
+        ({"nonfinite": "skip"}, "nonfinite"),
+        ({"critic": 3}, "critic"),
+    ],
 )
 def test_bad_config(kw: dict, msg: str) -> None:
     with pytest.raises(ValueError, match=msg):
@@ -268,3 +282,30 @@ def test_noise_after_a_tiny_gain_is_not_a_collapse() -> None:
 
     r = make(critic=noisy).fit(sampler, max_steps=200, val_inputs=X_VAL, eval_every=20, patience=None)
     assert r.collapses == []
+
+
+def test_init_from_starts_from_saved_networks_with_fresh_state(tmp_path: Path) -> None:
+    def make() -> CollaborativeTrainer:
+        return CollaborativeTrainer(
+            lambda: cntrain.mlp(1, [8], 1),
+            lambda x, y: -(y - x).abs().sum(-1),
+            seed=0,
+            batch_size=16,
+            quiet=True,
+        )
+
+    a = make()
+    x_val = torch.rand(32, 1)
+    a.fit(lambda b, g: torch.rand(b, 1, generator=g), max_steps=20, val_inputs=x_val, eval_every=10)
+    a.save(tmp_path / "a.pt")
+    b = CollaborativeTrainer(
+        lambda: cntrain.mlp(1, [8], 1), lambda x, y: -(y - x).abs().sum(-1), seed=5, batch_size=16, quiet=True
+    )
+    b.init_from(tmp_path / "a.pt")
+    assert b.step == 0 and not b.state.history.step
+    for k, v in a.ensemble.state_dict().items():
+        torch.testing.assert_close(b.ensemble.state_dict()[k], v)
+    with pytest.raises(ValueError, match="no matching ensemble"):
+        CollaborativeTrainer(lambda: cntrain.mlp(1, [9], 1), lambda x, y: -y.sum(-1)).init_from(
+            tmp_path / "a.pt"
+        )

@@ -334,6 +334,19 @@ class CollaborativeTrainer:
             "state": self.state.to_dict(), "inference": result.network, "chosen": result.chosen,
         }, path)
 
+    def init_from(self, path: str | Path) -> None:
+        """Start from the networks saved in another run's checkpoint (fine-tuning,
+        for example on a new critic); the optimiser, history and step count start
+        fresh.  The architecture and ``n_networks`` must match."""
+        if self.state.step:
+            raise ValueError("init_from must be called before training starts")
+        ck = read_checkpoint(path)
+        try:
+            self.ensemble.load_state_dict(ck["ensemble"])
+        except (RuntimeError, KeyError) as exc:
+            raise ValueError(f"checkpoint {str(path)!r} holds no matching ensemble: {exc}") from exc
+        self.state = TrainState.initial(self.n, self.ensemble.snapshot())
+
     def restore(self, path: str | Path) -> None:
         """Load a checkpoint written by :meth:`save` into this trainer, which must
         have been built with the same model factory and settings; ``fit`` then

@@ -107,6 +107,8 @@ class PendulumConfig:
     terminal_value: Literal["none", "dp"] = "none"
     """Beyond the paper: add a terminal value to the critic; dp = the DP grid's optimal value with
     terminal_steps_to_go steps left (model-based, needs the 2-D state grid)."""
+    init_from: Path | None = None
+    """Start CNT from the networks of this checkpoint (e.g. fine-tune a 25-step policy on a new critic)."""
     terminal_steps_to_go: int = 175
     """Steps to go of the DP value used as terminal value (200 - horizon: after the first plan)."""
     replan_every_step: bool = True
@@ -215,6 +217,8 @@ def _train(cfg: PendulumConfig, out: Path, dp: DPController | None) -> dict[str,
             lr_schedule=cfg.lr_schedule,
             lr_final=cfg.lr_final,
         )
+        if cfg.init_from is not None:
+            trainer.init_from(cfg.init_from)
         res = trainer.fit(
             _sampler(cfg),
             max_steps=cfg.max_steps,
