@@ -91,7 +91,7 @@ class PendulumConfig:
     """Learning-rate schedule (cosine decay to lr_final: see the README's ablation)."""
     lr_final: float = 5e-5
     """Final learning rate of the cosine schedule."""
-    max_steps: int = 100_000
+    max_steps: int = 60_000
     """Training steps for CNT and the oracle."""
     eval_every: int = 2500
     """Steps between validations (mean 25-step critic on held-out states)."""
@@ -104,6 +104,11 @@ class PendulumConfig:
     rank_on: Literal["torques", "raw"] = "torques"
     """Where Eq. 1-3 act: torques (2 tanh inside the network) or raw pre-tanh outputs (ablation;
     the critic and the evaluation apply 2 tanh, checkpoints hold the raw networks)."""
+    select_by: Literal["episodes", "critic"] = "episodes"
+    """Keep each network at its best closed-loop return in simulated validation episodes
+    (episodes), or at its best mean 25-step validation critic (critic; the trainer's default)."""
+    n_val_episodes: int = 500
+    """Simulated validation episodes for select_by=episodes (reset-like states, validation seed)."""
     terminal_value: Literal["none", "dp"] = "none"
     """Beyond the paper: add a terminal value to the critic; dp = the DP grid's optimal value with
     terminal_steps_to_go steps left (model-based, needs the 2-D state grid)."""
@@ -176,6 +181,8 @@ def validate(cfg: PendulumConfig) -> None:
         (len(cfg.dp_grid) == 3 and min(cfg.dp_grid) >= 3, "--dp-grid needs three sizes >= 3"),
         (cfg.terminal_value in ("none", "dp"), "--terminal-value must be none or dp"),
         (cfg.rank_on in ("torques", "raw"), "--rank-on must be torques or raw"),
+        (cfg.select_by in ("episodes", "critic"), "--select-by must be episodes or critic"),
+        (cfg.n_val_episodes >= 1, "--n-val-episodes must be >= 1"),
         (0 <= cfg.terminal_steps_to_go <= 200, "--terminal-steps-to-go must be in [0, 200]"),
     ]
     for ok, msg in checks:
@@ -219,15 +226,7 @@ def _train(cfg: PendulumConfig, out: Path, dp: DPController | None) -> dict[str,
         )
         if cfg.init_from is not None:
             trainer.init_from(cfg.init_from)
-        res = trainer.fit(
-            _sampler(cfg),
-            max_steps=cfg.max_steps,
-            val_inputs=x_val,
-            eval_every=cfg.eval_every,
-            patience=None,
-            checkpoint_path=out / "checkpoints" / "cnt.pt",
-            checkpoint_every=cfg.eval_every * 5,
-        )
+        res = _fit_cnt(cfg, trainer, x_val, out, got)
         if res.stop_reason == "interrupted":
             raise KeyboardInterrupt(f"checkpoint saved to {out / 'checkpoints' / 'cnt.pt'}")
         if cfg.rank_on == "raw":  # deploy raw networks with the same bound the critic applied
@@ -266,6 +265,61 @@ def _train(cfg: PendulumConfig, out: Path, dp: DPController | None) -> dict[str,
         got["wall_s"]["oracle"] = orc.wall_s
         got["curves"]["oracle"] = (orc.history.samples, [r[0] for r in orc.history.val_score])
     return got
+
+
+def _fit_cnt(
+    cfg: PendulumConfig, trainer: CollaborativeTrainer, x_val: torch.Tensor, out: Path, got: dict[str, Any]
+) -> Any:
+    """CNT training.  ``select_by="critic"``: each network at its best mean validation
+    critic (the trainer's rule).  ``select_by="episodes"``: every ``eval_every`` steps
+    each network also flies ``n_val_episodes`` closed-loop episodes in the batched
+    dynamics from reset-like states (a validation seed, not the evaluation seeds), and
+    each network is kept at its best such return; the chosen one has the highest."""
+    path = out / "checkpoints" / "cnt.pt"
+    if cfg.select_by == "critic":
+        return trainer.fit(
+            _sampler(cfg),
+            max_steps=cfg.max_steps,
+            val_inputs=x_val,
+            eval_every=cfg.eval_every,
+            patience=None,
+            checkpoint_path=path,
+            checkpoint_every=cfg.eval_every * 5,
+        )
+    x0 = task.reset_states(cfg.n_val_episodes, torch.Generator().manual_seed(2_000_003 + cfg.seed))
+    best: list[tuple[float, torch.nn.Module | None, int]] = [(-math.inf, None, 0)] * cfg.n_networks
+    trace: list[list[float]] = []
+    stops = list(range(cfg.eval_every, cfg.max_steps, cfg.eval_every)) + [cfg.max_steps]
+    for stop in stops:
+        res = trainer.fit(
+            _sampler(cfg),
+            max_steps=stop,
+            val_inputs=x_val,
+            eval_every=cfg.eval_every,
+            patience=None,
+            checkpoint_path=path,
+            checkpoint_every=cfg.eval_every * 5,
+        )
+        if res.stop_reason == "interrupted":
+            return res
+        scores = []
+        for i in range(cfg.n_networks):
+            net = trainer.ensemble.network(i)
+            flown = torch.nn.Sequential(net, task.bound_torques()) if cfg.rank_on == "raw" else net
+            scores.append(float(task.simulate_episodes(flown, x0, cfg.apply).mean()))
+            if scores[-1] > best[i][0]:
+                best[i] = (scores[-1], net, trainer.step)
+        trace.append(scores)
+    res.networks = [net for _, net, _ in best if net is not None]
+    res.chosen = max(range(cfg.n_networks), key=lambda i: best[i][0])
+    res.network = res.networks[res.chosen]
+    got["selection"] = {
+        "steps": stops,
+        "sim_returns": trace,
+        "kept_step": [b[2] for b in best],
+        "kept_sim_return": [b[0] for b in best],
+    }
+    return res
 
 
 def _controllers(
@@ -309,8 +363,10 @@ def _sb3(cfg: PendulumConfig, algo: str, out: Path) -> tuple[tuple[task.Planner,
     if cfg.sb3_dir is not None and path.is_file() and meta.is_file():
         info = json.loads(meta.read_text())
         if info.get("seed") != cfg.seed or info.get("steps") != cfg.sb3_steps:
-            raise ValueError(f"{path} was trained with {info}; this run asks for seed {cfg.seed}, "
-                             f"{cfg.sb3_steps} steps -- use another --sb3-dir")
+            raise ValueError(
+                f"{path} was trained with {info}; this run asks for seed {cfg.seed}, "
+                f"{cfg.sb3_steps} steps -- use another --sb3-dir"
+            )
         return (sb3_planner(load_sb3(path)), 1), float(info["wall_s"])
     model, wall = train_sb3(algo, seed=cfg.seed, steps=cfg.sb3_steps, save=path)  # type: ignore[arg-type]
     info = {"algo": algo, "seed": cfg.seed, "steps": cfg.sb3_steps, "wall_s": wall}
@@ -416,6 +472,7 @@ def run(cfg: PendulumConfig) -> dict[str, Any]:
         "cntrain_version": __version__,
         "eval_seeds": [cfg.eval_seed, cfg.eval_seed + n_max - 1],
         "curves": trained["curves"],
+        "selection": trained.get("selection"),
     }
     notes = [
         f"budget `{cfg.budget}`; episodes start at `reset(seed={cfg.eval_seed} + e)`; chosen network "

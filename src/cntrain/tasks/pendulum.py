@@ -27,7 +27,7 @@ from torch import Tensor
 
 __all__ = ["PendulumDynamics", "angle_normalize", "obs_to_state", "state_to_obs", "step", "rollout",
            "make_critic", "sample_states", "Planner", "run_episodes", "network_planner", "summarize",
-           "make_policy", "bound_torques"]
+           "make_policy", "bound_torques", "reset_states", "simulate_episodes"]
 
 
 @dataclass(frozen=True)
@@ -203,3 +203,24 @@ def bound_torques(dyn: PendulumDynamics = PendulumDynamics()) -> torch.nn.Sequen
     from ..nets import Affine
 
     return torch.nn.Sequential(torch.nn.Tanh(), Affine(dyn.max_torque))
+
+
+def reset_states(batch_size: int, generator: torch.Generator) -> Tensor:
+    """Initial observations ``[B, 3]`` as gymnasium's reset draws them: th ~ U(-pi, pi), thdot ~ U(-1, 1)."""
+    return sample_states(batch_size, generator, max_speed=1.0)
+
+
+@torch.no_grad()
+def simulate_episodes(net: torch.nn.Module, obs: Tensor, apply: int = 5, steps: int = 200,
+                      dyn: PendulumDynamics = PendulumDynamics()) -> Tensor:
+    """Closed-loop episodes in the batched dynamics (the real env's twin, tested
+    against it): from ``obs: [B, 3]`` query ``net`` every ``apply`` steps and apply
+    the first ``apply`` torques; returns the episode returns ``[B]``."""
+    th, thdot = obs_to_state(obs.double())
+    total = torch.zeros_like(th)
+    for _ in range(steps // apply):
+        plan = net(state_to_obs(th, thdot).float()).double()
+        for k in range(apply):
+            th, thdot, r = step(th, thdot, plan[:, k], dyn)
+            total = total + r
+    return total
