@@ -87,3 +87,15 @@ def test_sb3_dir_is_reused_and_checked(tmp_path: Path) -> None:
     assert a["rows"]["sac"] == b["rows"]["sac"] and a["train_wall_s"]["sac"] == b["train_wall_s"]["sac"]
     with pytest.raises(ValueError, match="another --sb3-dir"):
         exp.run(exp.config_for("quick", out=tmp_path / "c", **{**kw, "sb3_steps": 50}))
+
+
+def test_select_by_episodes_keeps_each_network_at_its_best_simulated_return(tmp_path: Path) -> None:
+    kw = {**TINY, "episodes": (3,), "methods": ("cnt",), "n_val_episodes": 16}
+    doc = exp.run(exp.config_for("quick", out=tmp_path / "s", select_by="episodes", **kw))
+    sel = doc["selection"]
+    assert sel["steps"] == [30, 60] and len(sel["sim_returns"]) == 2
+    for i in range(3):
+        per_step = [row[i] for row in sel["sim_returns"]]
+        assert sel["kept_sim_return"][i] == max(per_step)
+        assert sel["kept_step"][i] == sel["steps"][per_step.index(max(per_step))]
+    assert doc["chosen"] == f"theta{1 + sel['kept_sim_return'].index(max(sel['kept_sim_return']))}"

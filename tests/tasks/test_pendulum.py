@@ -112,3 +112,19 @@ def test_policy_outputs_bounded_torques() -> None:
     assert (
         y.shape == (64, 25) and float(y.detach().abs().max()) <= 2.0 and float(y.detach().abs().max()) > 1.9
     )
+
+
+def test_simulated_episodes_match_the_real_env() -> None:
+    torch.manual_seed(0)
+    net = pend.make_policy(horizon=10)
+    seeds = [11, 12, 13]
+    real, _ = pend.run_episodes(pend.network_planner(net), seeds, apply=5)
+    obs = torch.as_tensor(np.stack([gym.make("Pendulum-v1").reset(seed=s)[0] for s in seeds]))
+    sim = pend.simulate_episodes(net, obs, apply=5)
+    np.testing.assert_allclose(sim.numpy(), real, rtol=1e-3)
+
+
+def test_reset_states_follow_gymnasium_reset_ranges() -> None:
+    th, w = pend.obs_to_state(pend.reset_states(2000, torch.Generator().manual_seed(0)))
+    assert float(w.abs().max()) <= 1.0 and float(th.abs().max()) <= math.pi
+    assert float(th.abs().max()) > 3.0
