@@ -54,3 +54,36 @@ def test_bench_step(capsys: pytest.CaptureFixture[str]) -> None:
 
 def test_bench_bad_widths(capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["bench", "step", "--widths", "a,b"]) == 2
+
+
+def test_reproduce_ik_sizes_comma_list(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    args = ["reproduce", "ik", "--budget", "quick", "--out", str(tmp_path / "r"), "--sizes", "8,4",
+            "--depth", "1",
+            "--max-steps", "10", "--eval-every", "10", "--baseline-steps", "5", "--ensemble-steps", "5",
+            "--ensemble-parts", "2", "--n-val", "20", "--n-test", "30", "--n-paper-test", "10",
+            "--jacobian-retries", "1", "--jacobian-iterations", "5", "--quiet"]
+    assert main(args) == 0
+    doc = json.loads((tmp_path / "r" / "results.json").read_text())
+    assert doc["config"]["sizes"] == [8, 4] and "theta3@4" in doc["rows"] and "ensemble@8" in doc["rows"]
+    assert "Inverse kinematics" in capsys.readouterr().out
+
+
+def test_reproduce_fk_tiny(tmp_path: Path) -> None:
+    assert main(["reproduce", "fk", "--budget", "quick", "--out", str(tmp_path / "r"), "--hidden", "8",
+                 "--max-steps", "20", "--eval-every", "10", "--n-val", "20", "--n-test", "30",
+                 "--quiet"]) == 0
+    doc = json.loads((tmp_path / "r" / "results.json").read_text())
+    assert set(doc["rows"]) == {"phi", "theta1", "theta2", "theta3"} and doc["unit"] == "cm"
+
+
+@pytest.mark.parametrize("args, msg", [
+    (["reproduce", "ik", "--urdf", "/no/such.urdf", "--ee", "tip"], "does not exist"),
+    (["reproduce", "fk", "--ee", "no_link"], "no link 'no_link'"),
+    (["reproduce", "ik", "--urdf", "/no/such.urdf"], "--ee"),
+    (["bench", "ik", "--checkpoint", "/no/such.pt"], "does not exist"),
+])
+def test_kinematics_cli_errors(tmp_path: Path, capsys: pytest.CaptureFixture[str], args: list[str],
+                               msg: str) -> None:
+    assert main([*args, *(["--out", str(tmp_path / "r")] if args[0] == "reproduce" else [])]) == 2
+    assert msg in capsys.readouterr().err
+    assert not (tmp_path / "r").exists()

@@ -82,3 +82,28 @@ def bench_step(widths: Sequence[int] = (200, 1000), batch_size: int = 256, repea
     rows = [_row(w, x, repeats, warmup, seed) for w in widths]
     return {"rows": rows, "batch_size": batch_size, "depth": 3, "threads": torch.get_num_threads(),
             "torch": torch.__version__}
+
+
+def bench_ik(checkpoint: str, n_targets: int = 10_000, repeats: int = 5, seed: int = 0,
+             urdf: str | None = None, ee: str | None = None, jacobian_retries: int = 4,
+             jacobian_iterations: int = 50) -> dict[str, Any]:
+    """``cntrain bench ik``: the trained IK network against Jacobian IK on the same
+    ``n_targets`` reachable targets (one batch each), and FK critic evaluations per
+    second at CNT's batch (3 networks x 256)."""
+    from .baselines.jacobian_ik import jacobian_ik
+    from .solve import load_ik
+    from .tasks.ik import reach_errors, target_sampler
+
+    net, chain = load_ik(checkpoint, urdf, ee)
+    x = target_sampler(chain)(n_targets, torch.Generator().manual_seed(seed))
+    q3 = chain.sample(3 * 256, torch.Generator().manual_seed(seed + 1)).reshape(3, 256, chain.dof)
+    with torch.no_grad():
+        ms = time_ms({"net": lambda: net(x), "fk": lambda: chain.fk(q3)}, repeats, warmup=2, calls=3)
+    _, net_err = reach_errors(net, chain, x)
+    jac = jacobian_ik(chain, x, jacobian_retries, jacobian_iterations, seed=seed, chunk=n_targets)
+    net_rate, jac_rate = n_targets / (ms["net"] / 1e3), n_targets / jac.wall_s
+    return {"net_solutions_per_s": net_rate, "jacobian_solutions_per_s": jac_rate,
+            "speedup": net_rate / jac_rate, "net_mean_error_cm": 100 * float(net_err.mean()),
+            "jacobian_mean_error_cm": 100 * float(jac.error.mean()),
+            "jacobian_success_rate": jac.success_rate, "fk_evals_per_s": 3 * 256 / (ms["fk"] / 1e3),
+            "n_targets": n_targets, "threads": torch.get_num_threads(), "checkpoint": str(checkpoint)}

@@ -18,12 +18,28 @@ from typing import Any
 
 import tyro
 
-from .experiments import griewank
+from .core.checkpoint import atomic_write_text
+from .experiments import fk, griewank, ik
 
 # name -> (config class, preset builder, runner)
 EXPERIMENTS: dict[str, tuple[type, Callable[..., Any], Callable[[Any], dict[str, Any]]]] = {
     "griewank": (griewank.GriewankConfig, griewank.config_for, griewank.run),
+    "fk": (fk.FKConfig, fk.config_for, fk.run),
+    "ik": (ik.IKConfig, ik.config_for, ik.run),
 }
+
+
+def _split_lists(args: list[str]) -> list[str]:
+    """``--sizes 200,1000`` -> ``--sizes 200 1000`` (tyro takes space-separated tuples)."""
+    out: list[str] = []
+    for i, a in enumerate(args):
+        if i > 0 and args[i - 1] == "--sizes" and "," in a:
+            out += [v for v in a.split(",") if v]
+        elif a.startswith("--sizes=") and "," in a:
+            out += ["--sizes", *[v for v in a.split("=", 1)[1].split(",") if v]]
+        else:
+            out.append(a)
+    return out
 
 
 def _budget(args: Sequence[str], default: str) -> str:
@@ -55,7 +71,7 @@ def _parse(cls: type, args: list[str], default: Any, prog: str) -> Any:
 def _reproduce(name: str, args: list[str]) -> int:
     cls, preset, runner = EXPERIMENTS[name]
     budget = _budget(args, cls().budget)
-    cfg = _parse(cls, args, preset(budget), f"cntrain reproduce {name}")
+    cfg = _parse(cls, _split_lists(args), preset(budget), f"cntrain reproduce {name}")
     results = runner(cfg)
     out = Path(cfg.out)
     print((out / "table.md").read_text())
@@ -63,10 +79,54 @@ def _reproduce(name: str, args: list[str]) -> int:
     return 0
 
 
+def _kinematics_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--urdf", default=None,
+                   help="URDF of the serial chain (default: the one stored in the checkpoint)")
+    p.add_argument("--ee", default=None, help="end-effector link of --urdf")
+
+
+def _ik(what: str, args: list[str]) -> int:
+    from .solve import format_solutions, read_targets, solve
+
+    p = argparse.ArgumentParser(prog=f"cntrain ik {what}",
+                                description="joint angles for target positions from a trained IK network")
+    p.add_argument("--checkpoint", required=True,
+                   help="checkpoint of `cntrain reproduce ik` (checkpoints/*.pt)")
+    p.add_argument("--targets", required=True, help="FILE.csv (x,y,z rows) or FILE.npy ([M, 3]), metres")
+    p.add_argument("--out", default=None, help="write the solutions as CSV here instead of printing them")
+    _kinematics_args(p)
+    ns = p.parse_args(args)
+    targets = read_targets(ns.targets)
+    q, err, chain = solve(ns.checkpoint, targets, ns.urdf, ns.ee)
+    text = format_solutions(targets, q, err, chain)
+    if ns.out is None:
+        print(text, end="")
+    else:
+        atomic_write_text(ns.out, text)
+    far = int((err > 0.01).sum())
+    print(f"{len(err)} targets: mean FK error {100 * float(err.mean()):.3f} cm, "
+          f"max {100 * float(err.max()):.3f} cm, {far} beyond 1 cm (out of reach or missed)"
+          + (f"; written to {ns.out}" if ns.out else ""),
+          file=sys.stderr)
+    return 0
+
+
 def _bench(what: str, args: list[str]) -> int:
-    from .bench import bench_step
+    from .bench import bench_ik, bench_step
 
     p = argparse.ArgumentParser(prog=f"cntrain bench {what}")
+    if what == "ik":
+        p.add_argument("--checkpoint", required=True,
+                       help="IK checkpoint (e.g. runs/ik/checkpoints/theta@200.pt)")
+        p.add_argument("--n-targets", type=int, default=10_000)
+        p.add_argument("--repeats", type=int, default=5)
+        _kinematics_args(p)
+        ik_ns = p.parse_args(args)
+        if ik_ns.n_targets < 1 or ik_ns.repeats < 1:
+            raise ValueError("--n-targets and --repeats must be >= 1")
+        result = bench_ik(ik_ns.checkpoint, ik_ns.n_targets, ik_ns.repeats, urdf=ik_ns.urdf, ee=ik_ns.ee)
+        print(json.dumps(result, indent=2))
+        return 0
     p.add_argument("--widths", default="200,1000", help="comma-separated hidden widths")
     p.add_argument("--batch-size", type=int, default=256)
     p.add_argument("--repeats", type=int, default=7)
@@ -88,12 +148,16 @@ def main(argv: Sequence[str] | None = None) -> int:
     rep = sub.add_parser("reproduce", help="reproduce a table of the paper", add_help=False)
     rep.add_argument("experiment", choices=sorted(EXPERIMENTS))
     bench = sub.add_parser("bench", help="performance benchmarks", add_help=False)
-    bench.add_argument("what", choices=["step"])
+    bench.add_argument("what", choices=["step", "ik"])
+    ik_cmd = sub.add_parser("ik", help="use a trained IK network", add_help=False)
+    ik_cmd.add_argument("what", choices=["solve"])
     ns, rest = parser.parse_known_args(argv[:2])
     rest += argv[2:]
     try:
         if ns.command == "reproduce":
             return _reproduce(ns.experiment, rest)
+        if ns.command == "ik":
+            return _ik(ns.what, rest)
         return _bench(ns.what, rest)
     except (ValueError, FileNotFoundError) as exc:
         print(f"cntrain: error: {exc}", file=sys.stderr)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 
+import torch
 from torch import Tensor, nn
 
 __all__ = ["Affine", "mlp"]
@@ -32,20 +33,28 @@ def mlp(
 class Affine(nn.Module):
     """Fixed element-wise ``x * scale + shift`` (no parameters): input and output
     scaling inside a network, so the network maps raw inputs to raw outputs and a
-    saved network needs no separate pre/post-processing."""
+    saved network needs no separate pre/post-processing.  ``scale``/``shift`` are
+    numbers or per-feature sequences (last dimension), e.g. joint limits
+    ``mid + half_range * tanh(h)`` for IK outputs."""
 
     elementwise = True  # lets stacked ensembles keep the fused path
 
-    def __init__(self, scale: float, shift: float = 0.0) -> None:
+    def __init__(self, scale: float | Sequence[float], shift: float | Sequence[float] = 0.0) -> None:
         super().__init__()
-        self.scale, self.shift = float(scale), float(shift)
+        self.scale: float | tuple[float, ...] = (
+            float(scale) if isinstance(scale, (int, float)) else tuple(float(v) for v in scale))
+        self.shift: float | tuple[float, ...] = (
+            float(shift) if isinstance(shift, (int, float)) else tuple(float(v) for v in shift))
+
+    def _as(self, v: float | tuple[float, ...], like: Tensor) -> Tensor | float:
+        return v if isinstance(v, float) else torch.tensor(v, dtype=like.dtype, device=like.device)
 
     def forward(self, x: Tensor) -> Tensor:
-        return x * self.scale + self.shift
+        return x * self._as(self.scale, x) + self._as(self.shift, x)
 
-    def grad_from_output(self, out: Tensor) -> float:
+    def grad_from_output(self, out: Tensor) -> Tensor | float:
         """Derivative w.r.t. the input (used by the fused backward)."""
-        return self.scale
+        return self._as(self.scale, out)
 
     def extra_repr(self) -> str:
         return f"scale={self.scale}, shift={self.shift}"

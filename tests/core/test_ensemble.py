@@ -34,6 +34,8 @@ def outputs_and_grads(ens: StackedEnsemble, x: torch.Tensor) -> tuple[torch.Tens
 FACTORIES = [
     lambda: mlp(2, [16, 16], 2),
     lambda: nn.Sequential(Affine(0.5), nn.Linear(2, 4), nn.Tanh(), nn.Linear(4, 2)),
+    lambda: nn.Sequential(nn.Linear(2, 4), nn.ReLU(), nn.Linear(4, 2), nn.Tanh(),
+                          Affine([2.0, 0.5], [0.1, -1.0])),  # per-feature scale (joint limits)
 ]
 
 

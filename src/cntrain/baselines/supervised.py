@@ -1,5 +1,9 @@
 """Supervised baseline phi (paper Section 4.1): one network regressed on labels.
 
+Also the IK baselines' trainer: ``label=None`` takes ``(x, y)`` pairs from the sampler
+(phi and the ensemble members of Table 3, labels = the joint angles that made x), and
+``objective`` replaces the label loss by a differentiable task loss (the gradient oracle).
+
 Same architecture, same optimiser, same learning-rate rule and the same samples
 as CNT: with the same seed, phi starts from the same initialisation as CNT's
 first network and draws exactly the same batches.  Validation uses the task's
@@ -26,6 +30,7 @@ from ..core.trainer import History, Sampler, Schedule, lr_at
 __all__ = ["SupervisedResult", "train_supervised"]
 
 Loss = Literal["l1", "mse"]
+PairSampler = Callable[[int, torch.Generator], tuple[Tensor, Tensor]]
 
 
 @dataclass
@@ -40,14 +45,17 @@ class SupervisedResult:
 
 
 def train_supervised(
-    model: Callable[[], nn.Module], inputs: Sampler, label: Callable[[Tensor], Tensor],
+    model: Callable[[], nn.Module], inputs: Sampler | PairSampler, label: Callable[[Tensor], Tensor] | None,
     critic: Callable[[Tensor, Tensor], Tensor], *, max_steps: int, val_inputs: Tensor,
     loss: Loss = "l1", lr: float = 1e-3, batch_size: int = 256, seed: int = 0,
     lr_schedule: Schedule = "constant", lr_final: float = 0.0, warmup_steps: int = 0,
     schedule_steps: int | None = None, eval_every: int = 250, patience: int | None = 10,
     max_time_s: float | None = None, quiet: bool = False, log_dir: str | Path | None = None,
+    objective: Callable[[Tensor, Tensor], Tensor] | None = None, desc: str = "phi",
 ) -> SupervisedResult:
-    """Train one ``model()`` on ``(x, label(x))``; ``label: [B, in] -> [B, out]``.
+    """Train one ``model()`` on ``(x, label(x))``; ``label: [B, in] -> [B, out]``, or
+    ``None``: ``inputs`` returns pairs ``(x, y)``.  ``objective(x, net(x)) -> scalar`` (to
+    minimise), when given, is the loss instead of the label loss.
     ``log_dir``: TensorBoard folder for ``train/loss`` and ``eval/score``."""
     if loss not in ("l1", "mse"):
         raise ValueError(f"loss must be 'l1' or 'mse', got {loss!r}")
@@ -67,17 +75,24 @@ def train_supervised(
 
         writer = SummaryWriter(str(log_dir))
     t0 = time.perf_counter()
-    bar = tqdm(total=max_steps, disable=quiet or not sys.stderr.isatty(), desc="phi", unit="step")
+    bar = tqdm(total=max_steps, disable=quiet or not sys.stderr.isatty(), desc=desc, unit="step")
     step = 0
     try:
         while step < max_steps:
             lr_now = lr_at(step, schedule_steps or max_steps, lr, lr_schedule, lr_final, warmup_steps)
             for group in opt.param_groups:
                 group["lr"] = lr_now
-            x = inputs(batch_size, gen)
-            with torch.no_grad():
-                y_true = label(x)
-            batch_loss = loss_fn(net(x), y_true)
+            drawn = inputs(batch_size, gen)
+            if isinstance(drawn, tuple):
+                x, y_true = drawn
+            else:
+                x = drawn
+                if objective is None:
+                    if label is None:
+                        raise ValueError("label=None needs a sampler returning (x, y) pairs")
+                    with torch.no_grad():
+                        y_true = label(x)
+            batch_loss = objective(x, net(x)) if objective is not None else loss_fn(net(x), y_true)
             opt.zero_grad(set_to_none=True)
             batch_loss.backward()
             opt.step()

@@ -79,6 +79,8 @@ class CollaborativeTrainer:
             -> best) on two evaluations in a row is reported as collapsed (logged and
             listed in the result).
         log_dir: TensorBoard folder (None = no TensorBoard).
+        task: plain data saved with every checkpoint under ``"task"`` (e.g. what rebuilds
+            an IK task's kinematic chain), never used in training.
         quiet: no progress bar.
         device: torch device for networks and inputs.
     """
@@ -90,7 +92,7 @@ class CollaborativeTrainer:
         warmup_steps: int = 0, schedule_steps: int | None = None, nonfinite: NonFinite = "raise",
         selection: Selection = "random", collapse_fraction: float = 0.5,
         log_dir: str | Path | None = None, quiet: bool = False,
-        device: str | torch.device = "cpu",
+        device: str | torch.device = "cpu", task: dict[str, Any] | None = None,
     ) -> None:
         if not isinstance(n_networks, int) or n_networks < 2:
             raise ValueError(f"n_networks must be an integer >= 2 (paper: 3), got {n_networks!r}")
@@ -117,6 +119,7 @@ class CollaborativeTrainer:
         self.schedule_steps = schedule_steps
         self.nonfinite, self.selection, self.collapse_fraction = nonfinite, selection, collapse_fraction
         self.log_dir, self.quiet, self.device = log_dir, quiet, torch.device(device)
+        self.task = task
         with torch.random.fork_rng(devices=[]):
             torch.manual_seed(seed)
             self.ensemble = StackedEnsemble(model, n_networks, backend).to(self.device)
@@ -332,6 +335,7 @@ class CollaborativeTrainer:
             "ensemble": self.ensemble.state_dict(), "optimizer": self.opt.state_dict(),
             "rng": {"data": self.gen.get_state(), "torch": torch.get_rng_state()},
             "state": self.state.to_dict(), "inference": result.network, "chosen": result.chosen,
+            "task": self.task,
         }, path)
 
     def restore(self, path: str | Path) -> None:

@@ -25,7 +25,8 @@ from typing import Any
 
 from ..core.checkpoint import atomic_write_text
 
-__all__ = ["prepare_out", "to_jsonable", "write_json", "aggregate_seeds", "markdown_table", "plot_curves"]
+__all__ = ["prepare_out", "to_jsonable", "write_json", "aggregate_seeds", "markdown_table", "plot_curves",
+           "neg_log_error"]
 
 
 def prepare_out(out: Path, overwrite: bool, resume: bool) -> bool:
@@ -88,6 +89,12 @@ def aggregate_seeds(per_seed: Sequence[Mapping[str, Mapping[str, float]]]) -> di
     return rows
 
 
+def neg_log_error(val_score: Sequence[Sequence[float]], i: int) -> list[float]:
+    """Curve values ``-log(error)`` of network ``i`` from validation scores ``= -error``
+    (the paper's Figures 3-5 axis)."""
+    return [-math.log(max(-row[i], 1e-12)) for row in val_score]
+
+
 def _fmt(x: float | None, digits: int) -> str:
     return "—" if x is None else f"{x:.{digits}f}"
 
@@ -95,10 +102,12 @@ def _fmt(x: float | None, digits: int) -> str:
 def markdown_table(
     title: str, rows: Mapping[str, Mapping[str, Any]], paper: Mapping[str, Mapping[str, float]],
     labels: Mapping[str, str], unit: str, digits: int = 3, notes: Sequence[str] = (),
+    extra: Mapping[str, str] | None = None,
 ) -> str:
-    """Our mean/std beside the paper's, one line per method (``labels``: key -> shown name)."""
+    """Our mean/std beside the paper's, one line per method (``labels``: key -> shown name);
+    ``extra``: more of our columns, header -> row key (missing values show as a dash)."""
     multi = any("std_across_seeds" in r for r in rows.values())
-    head = ["method", f"ours mean ({unit})", "ours std"]
+    head = ["method", f"ours mean ({unit})", "ours std", *(extra or {})]
     if multi:
         head.append("across seeds (mean ± std)")
     head += ["paper mean", "paper std"]
@@ -106,6 +115,7 @@ def markdown_table(
     for key, label in labels.items():
         r, p = rows.get(key), paper.get(key, {})
         cells = [label, _fmt(r["mean"] if r else None, digits), _fmt(r["std"] if r else None, digits)]
+        cells += [_fmt(r.get(key) if r else None, digits) for key in (extra or {}).values()]
         if multi:
             cells.append(f"{r['mean_across_seeds']:.{digits}f} ± {r['std_across_seeds']:.{digits}f}"
                          if r and "std_across_seeds" in r else "—")

@@ -24,7 +24,7 @@ from ..baselines.supervised import train_supervised
 from ..core.checkpoint import FORMAT, VERSION, atomic_save, atomic_write_text, read_checkpoint
 from ..core.trainer import CollaborativeTrainer
 from ..tasks import griewank as task
-from .common import aggregate_seeds, markdown_table, plot_curves, prepare_out, write_json
+from .common import aggregate_seeds, markdown_table, neg_log_error, plot_curves, prepare_out, write_json
 
 __all__ = ["GriewankConfig", "PAPER", "config_for", "run"]
 
@@ -181,13 +181,10 @@ def run_seed(cfg: GriewankConfig, seed: int, out: Path) -> tuple[dict[str, dict[
         rows[f"theta{i + 1}"] = _summary(task.abs_errors(net, x_test))
     if cfg.selection == "ensemble":
         rows["ensemble_average"] = _summary(task.abs_errors(result.network, x_test))
-    def neg_log_mae(val_score: list[list[float]], i: int) -> list[float]:  # val score = -MAE
-        return [-math.log(max(-row[i], 1e-12)) for row in val_score]
-
-    curves = {"phi": (phi_hist["samples"], neg_log_mae(phi_hist["val_score"], 0))}
+    curves = {"phi": (phi_hist["samples"], neg_log_error(phi_hist["val_score"], 0))}
     h = result.history
     for i in range(cfg.n_networks):
-        curves[f"theta{i + 1}"] = (h.samples, neg_log_mae(h.val_score, i))
+        curves[f"theta{i + 1}"] = (h.samples, neg_log_error(h.val_score, i))
     info = {"phi_wall_s": phi_wall, "cnt_wall_s": result.wall_s, "cnt_stop": result.stop_reason,
             "phi_samples": phi_hist["samples"][-1], "cnt_samples": result.samples_seen,
             "chosen": f"theta{result.chosen + 1}", "collapses": result.collapses, "curves": curves}

@@ -91,7 +91,8 @@ def _parse(text: str, source: str) -> tuple[dict[str, _Joint], set[str]]:
     try:
         root = ET.fromstring(text)
     except ET.ParseError as exc:
-        raise ValueError(f"URDF {source} is not valid XML ({exc}); pass a well-formed URDF with --urdf") from None
+        raise ValueError(f"URDF {source} is not valid XML ({exc}); pass a well-formed URDF with "
+                         "--urdf") from None
     if root.tag != "robot":
         raise ValueError(f"URDF {source} has root element <{root.tag}>, expected <robot>")
     links = {e.get("name", "") for e in root.findall("link")}
@@ -104,7 +105,8 @@ def _parse(text: str, source: str) -> tuple[dict[str, _Joint], set[str]]:
         p, c = parent.get("link", ""), child.get("link", "")
         for link in (p, c):
             if link not in links:
-                raise ValueError(f"URDF {source}: joint {name!r} refers to link {link!r}, which is not defined")
+                raise ValueError(f"URDF {source}: joint {name!r} refers to link {link!r}, which is not "
+                                 "defined")
         if c in by_child:
             raise ValueError(f"URDF {source}: link {c!r} has two parent joints ({by_child[c].name!r} and "
                              f"{name!r}), so the model is not a serial chain / tree; remove one")
@@ -124,8 +126,8 @@ def _parse(text: str, source: str) -> tuple[dict[str, _Joint], set[str]]:
                 raise ValueError(f"URDF {source}: joint {name!r} has lower limit {lower} >= upper {upper}")
         if kind in _MOVABLE and float(axis.norm()) < 1e-12:
             raise ValueError(f"URDF {source}: joint {name!r} has a zero axis")
-        by_child[c] = _Joint(name, kind, p, c, _homogeneous(_rpy(*rpy), xyz), axis / max(float(axis.norm()), 1e-12),
-                             lower, upper)
+        unit = axis / max(float(axis.norm()), 1e-12)
+        by_child[c] = _Joint(name, kind, p, c, _homogeneous(_rpy(*rpy), xyz), unit, lower, upper)
     return by_child, links
 
 
@@ -150,10 +152,11 @@ class KinematicChain:
         while link in by_child:
             joint = by_child[link]
             if joint.kind not in (*_MOVABLE, "fixed"):
-                raise ValueError(f"URDF {source}: joint {joint.name!r} is of type {joint.kind!r}; a serial chain "
-                                 "takes revolute, continuous, prismatic or fixed joints")
+                raise ValueError(f"URDF {source}: joint {joint.name!r} is of type {joint.kind!r}; a serial "
+                                 "chain takes revolute, continuous, prismatic or fixed joints")
             if joint.parent in seen:
-                raise ValueError(f"URDF {source}: the joints above link {ee!r} form a loop, not a serial chain")
+                raise ValueError(f"URDF {source}: the joints above link {ee!r} form a loop, not a serial "
+                                 "chain")
             path.append(joint)
             link = joint.parent
             seen.add(link)
@@ -206,7 +209,8 @@ class KinematicChain:
         """End-effector position in the root frame, hand-written: ``q: [..., D] -> [..., 3]``
         (differentiable; metres for the shipped Sawyer)."""
         if q.shape[-1] != self.dof:
-            raise ValueError(f"joint angles must have {self.dof} values in the last dimension, got {tuple(q.shape)}")
+            raise ValueError(f"joint angles must have {self.dof} values in the last dimension, got "
+                             f"{tuple(q.shape)}")
         rots, trans = self._consts(q)
         shape, qf = q.shape[:-1], q.reshape(-1, self.dof)
         r = rots[0].expand(qf.shape[0], 3, 3)  # frame of joint 0: [B, 3, 3] (columns = axes)

@@ -1,0 +1,23 @@
+import torch
+
+from cntrain.baselines.jacobian_ik import jacobian_ik
+from cntrain.tasks.ik import target_sampler
+from cntrain.tasks.kinematics import sawyer
+
+CHAIN = sawyer()
+
+
+def test_solves_reachable_targets_to_1mm_within_limits() -> None:
+    x = target_sampler(CHAIN)(64, torch.Generator().manual_seed(0))
+    res = jacobian_ik(CHAIN, x, retries=3, max_iterations=40)
+    assert res.q.shape == (64, 7) and res.success_rate > 0.95
+    assert float(res.error[res.converged].max()) < 1e-3
+    assert bool((res.q >= CHAIN.lower.float() - 1e-6).all() and (res.q <= CHAIN.upper.float() + 1e-6).all())
+    assert res.seconds_per_solution > 0
+
+
+def test_out_of_reach_target_is_reported_not_raised() -> None:
+    x = torch.tensor([[3.0, 0.0, 0.3], [0.6, 0.2, 0.5]])
+    res = jacobian_ik(CHAIN, x, retries=2, max_iterations=30)
+    assert not bool(res.converged[0]) and float(res.error[0]) > 1.5
+    assert bool(torch.isfinite(res.q).all())

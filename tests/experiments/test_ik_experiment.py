@@ -1,0 +1,56 @@
+import json
+from pathlib import Path
+
+import pytest
+
+from cntrain.experiments import ik as exp
+
+TINY = dict(sizes=(8,), depth=1, max_steps=20, baseline_steps=10, ensemble_steps=5, ensemble_parts=2,
+            eval_every=10, n_val=50, n_test=60, n_paper_test=10, jacobian_retries=1, jacobian_iterations=5,
+            quiet=True)
+
+
+def test_writes_results_layout(tiny_ik_run: dict) -> None:
+    out: Path = tiny_ik_run["out"]
+    for name in ("results.json", "table.md", "curves_16.png", "config.json"):
+        assert (out / name).is_file(), name
+    doc = json.loads((out / "results.json").read_text())
+    assert doc["experiment"] == "ik" and doc["unit"] == "cm" and doc["budget"] == "quick"
+    expected = {f"{m}@16" for m in ("phi", "ensemble", "oracle", "theta1", "theta2", "theta3")} | {"jacobian"}
+    assert set(doc["rows"]) == expected
+    for row in doc["rows"].values():
+        assert {"mean", "std", "mean_vs_jacobian", "within_1cm", "within_1mm", "first50"} <= set(row)
+        assert 0 <= row["within_1mm"] <= row["within_1cm"] <= 1
+    assert doc["rows"]["jacobian"]["success_rate"] > 0.9 and doc["rows"]["jacobian"]["mean"] < 0.1
+    assert doc["rows"]["theta1@16"]["mean"] > 1.0  # 120 steps of a 16-wide net: far from solved
+    assert doc["paper"]["theta1@3000"] == {"mean": 0.56, "std": 0.18}
+    table = (out / "table.md").read_text()
+    assert "theta_2 (CNT) [16]*2" in table and "Jacobian IK" in table and "vs Jacobian, 50" in table
+    for name in ("cnt@16", "theta@16", "phi@16", "oracle@16", "ensemble@16"):
+        assert (out / "checkpoints" / f"{name}.pt").is_file(), name
+
+
+def test_only_some_methods(tmp_path: Path) -> None:
+    doc = exp.run(exp.config_for("quick", out=tmp_path / "r", methods=("phi",), **TINY))
+    assert set(doc["rows"]) == {"phi@8", "jacobian"}
+
+
+def test_raw_ranking_still_reports_bounded_angles(tmp_path: Path) -> None:
+    doc = exp.run(exp.config_for("quick", out=tmp_path / "r", methods=("cnt",), rank_on="raw", **TINY))
+    assert doc["rows"]["theta1@8"]["mean"] > 0
+
+
+@pytest.mark.parametrize("bad, msg", [({"sizes": ()}, "--sizes"), ({"n_networks": 1}, "n-networks"),
+                                      ({"lr": 0.0}, "--lr"), ({"ensemble_joint": 7}, "ensemble-joint"),
+                                      ({"n_paper_test": 100}, "n-paper-test"),
+                                      ({"urdf": Path("/nonexistent.urdf"), "ee": "x"}, "does not exist")])
+def test_bad_config_fails_before_any_work(tmp_path: Path, bad: dict, msg: str) -> None:
+    with pytest.raises((ValueError, FileNotFoundError), match=msg):
+        exp.run(exp.config_for("quick", out=tmp_path / "r", **{**TINY, **bad}))
+    assert not (tmp_path / "r").exists()
+
+
+def test_quick_preset_is_the_200_wide_network() -> None:
+    cfg = exp.config_for("quick")
+    assert cfg.sizes == (200,) and cfg.depth == 3 and cfg.lr_schedule == "cosine" and cfg.rank_on == "bounded"
+    assert exp.config_for("paper").sizes == (200, 1000, 3000)

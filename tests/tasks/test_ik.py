@@ -1,0 +1,66 @@
+import pytest
+import torch
+
+from cntrain import CollaborativeTrainer
+from cntrain.core.ensemble import StackedEnsemble
+from cntrain.tasks import ik
+from cntrain.tasks.kinematics import sawyer
+
+CHAIN = sawyer()
+
+
+def test_bounded_outputs_stay_within_the_joint_limits() -> None:
+    torch.manual_seed(0)
+    net = ik.make_network(CHAIN, (16, 16))
+    with torch.no_grad():
+        for p in net.parameters():
+            p.mul_(50)  # saturate the tanh
+        q = net(torch.randn(2000, 3))
+    lo, hi = CHAIN.lower.float(), CHAIN.upper.float()
+    assert bool((q >= lo).all() and (q <= hi).all())
+    assert float(q[:, 1].min()) < -3.7 and float(q[:, 1].max()) > 2.2  # the whole range is reachable
+
+
+def test_bounded_network_takes_the_fused_path_and_ranks_bounded_outputs() -> None:
+    ens = StackedEnsemble(lambda: ik.make_network(CHAIN, (8,)), 3)
+    assert ens.backend == "fused"
+    y = ens(torch.zeros(4, 3))
+    assert bool((y <= CHAIN.upper.float()).all())
+
+
+def test_critics_score_exact_solutions_zero() -> None:
+    q = CHAIN.sample(32, torch.Generator().manual_seed(0))
+    x = CHAIN.fk(q)
+    scores = ik.ik_critic(CHAIN)(x, torch.stack([q, q + 0.1]))
+    assert scores.shape == (2, 32) and float(scores[0].abs().max()) < 1e-5 and float(scores[1].max()) < 0
+    mid, half = (CHAIN.lower + CHAIN.upper) / 2, (CHAIN.upper - CHAIN.lower) / 2
+    raw = torch.atanh((q.double() - mid) / half).float()
+    assert float(ik.ik_critic(CHAIN, bounded=False)(x, raw.unsqueeze(0)).abs().max()) < 1e-4
+    fk_scores = ik.fk_critic(CHAIN)(q, torch.stack([x, x + 0.03]))
+    torch.testing.assert_close(fk_scores[1], torch.full((32,), -0.03 * 3 ** 0.5), atol=1e-6, rtol=0)
+
+
+def test_pair_sampler_restricts_one_joint() -> None:
+    x, q = ik.pair_sampler(CHAIN, (0, 1.0, 1.5))(500, torch.Generator().manual_seed(0))
+    assert x.shape == (500, 3) and q.shape == (500, 7)
+    assert float(q[:, 0].min()) >= 1.0 and float(q[:, 0].max()) <= 1.5
+    torch.testing.assert_close(CHAIN.fk(q), x)
+
+
+def test_summarize_cm() -> None:
+    row = ik.summarize_cm(torch.tensor([0.0005, 0.005, 0.05, 0.5]), torch.tensor([0.01, 0.01, 0.01, 0.01]))
+    assert row["mean"] == pytest.approx(13.8875) and row["within_1cm"] == 0.5 and row["within_1mm"] == 0.25
+    assert row["mean_vs_jacobian"] == pytest.approx(1.0)
+
+
+def test_cnt_learns_sawyer_ik_from_the_critic_alone() -> None:
+    """Tiny learning test (fixed seed): 1500 steps of [64]*2 CNT get under 10 cm and under a
+    third of the untrained error."""
+    sample = ik.target_sampler(CHAIN)
+    x_val = sample(500, torch.Generator().manual_seed(1))
+    trainer = CollaborativeTrainer(lambda: ik.make_network(CHAIN, (64, 64)), ik.ik_critic(CHAIN),
+                                   batch_size=128, seed=0, lr=3e-3, lr_schedule="cosine", lr_final=1e-4, quiet=True)
+    _, err0 = ik.reach_errors(trainer.ensemble.network(0), CHAIN, x_val)
+    result = trainer.fit(sample, max_steps=1500, val_inputs=x_val, eval_every=500, patience=None)
+    _, err = ik.reach_errors(result.network, CHAIN, x_val)
+    assert float(err.mean()) < 0.1 and float(err.mean()) < float(err0.mean()) / 3, (err.mean(), err0.mean())
