@@ -59,7 +59,8 @@ def test_cnt_learns_sawyer_ik_from_the_critic_alone() -> None:
     sample = ik.target_sampler(CHAIN)
     x_val = sample(500, torch.Generator().manual_seed(1))
     trainer = CollaborativeTrainer(lambda: ik.make_network(CHAIN, (64, 64)), ik.ik_critic(CHAIN),
-                                   batch_size=128, seed=0, lr=3e-3, lr_schedule="cosine", lr_final=1e-4, quiet=True)
+                                   batch_size=128, seed=0, lr=3e-3, lr_schedule="cosine", lr_final=1e-4,
+                                   quiet=True)
     _, err0 = ik.reach_errors(trainer.ensemble.network(0), CHAIN, x_val)
     result = trainer.fit(sample, max_steps=1500, val_inputs=x_val, eval_every=500, patience=None)
     _, err = ik.reach_errors(result.network, CHAIN, x_val)

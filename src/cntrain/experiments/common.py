@@ -25,8 +25,36 @@ from typing import Any
 
 from ..core.checkpoint import atomic_write_text
 
-__all__ = ["prepare_out", "to_jsonable", "write_json", "aggregate_seeds", "markdown_table", "plot_curves",
-           "neg_log_error"]
+__all__ = ["preset", "check_config", "prepare_out", "to_jsonable", "write_json", "aggregate_seeds",
+           "markdown_table", "plot_curves", "neg_log_error"]
+
+
+def preset(cls: type[Any], budgets: Mapping[str, Mapping[str, Any]], budget: str, **overrides: Any) -> Any:
+    """Config ``cls()`` with the preset of ``budget`` and then ``overrides`` on top."""
+    if budget not in budgets:
+        raise ValueError(f"unknown budget {budget!r}; choose one of {sorted(budgets)}")
+    return dataclasses.replace(cls(), **{"budget": budget, **budgets[budget], **overrides})
+
+
+def check_config(cfg: Any, budgets: Mapping[str, Any], extra: Sequence[tuple[bool, str]] = ()) -> None:
+    """Raise ``ValueError`` naming the flag of the first failed check: the budget, the
+    training fields every experiment config has, then ``extra``."""
+    if cfg.budget not in budgets:
+        raise ValueError(f"unknown budget {cfg.budget!r}; choose one of {sorted(budgets)}")
+    patience = getattr(cfg, "patience", None)
+    checks = [
+        (cfg.n_networks >= 2, "--n-networks must be >= 2 (paper: 3)"),
+        (cfg.batch_size >= 1, "--batch-size must be >= 1"),
+        (cfg.lr > 0 and math.isfinite(cfg.lr), "--lr must be a positive number"),
+        (0 <= cfg.lr_final <= cfg.lr, "--lr-final must be in [0, lr]"),
+        (cfg.max_steps >= 1 and cfg.eval_every >= 1, "--max-steps and --eval-every must be >= 1"),
+        (patience is None or patience >= 1, "--patience must be >= 1 (or None)"),
+        (cfg.n_val >= 1 and cfg.n_test >= 1, "--n-val and --n-test must be >= 1"),
+        *extra,
+    ]
+    for ok, msg in checks:
+        if not ok:
+            raise ValueError(msg)
 
 
 def prepare_out(out: Path, overwrite: bool, resume: bool) -> bool:

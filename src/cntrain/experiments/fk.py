@@ -11,7 +11,6 @@ and ``-log(distance)`` against samples seen (Figure 4).
 
 from __future__ import annotations
 
-import dataclasses
 import math
 import shutil
 import time
@@ -29,7 +28,7 @@ from ..core.trainer import CollaborativeTrainer
 from ..nets import mlp
 from ..tasks.ik import fk_critic
 from ..tasks.kinematics import KinematicChain, load_chain
-from .common import markdown_table, neg_log_error, plot_curves, prepare_out, write_json
+from .common import check_config, markdown_table, neg_log_error, plot_curves, prepare_out, preset, write_json
 
 __all__ = ["FKConfig", "PAPER", "BUDGETS", "config_for", "run"]
 
@@ -94,28 +93,14 @@ BUDGETS: dict[str, dict[str, Any]] = {
 
 def config_for(budget: str, **overrides: Any) -> FKConfig:
     """The preset of ``budget`` with ``overrides`` on top."""
-    if budget not in BUDGETS:
-        raise ValueError(f"unknown budget {budget!r}; choose one of {sorted(BUDGETS)}")
-    return dataclasses.replace(FKConfig(), **{"budget": budget, **BUDGETS[budget], **overrides})
+    cfg: FKConfig = preset(FKConfig, BUDGETS, budget, **overrides)
+    return cfg
 
 
 def validate(cfg: FKConfig) -> KinematicChain:
     """Check the configuration before any work; returns the chain."""
-    if cfg.budget not in BUDGETS:
-        raise ValueError(f"unknown budget {cfg.budget!r}; choose one of {sorted(BUDGETS)}")
-    checks = [
-        (cfg.n_networks >= 2, "--n-networks must be >= 2 (paper: 3)"),
-        (cfg.batch_size >= 1, "--batch-size must be >= 1"),
-        (cfg.lr > 0 and math.isfinite(cfg.lr), "--lr must be a positive number"),
-        (0 <= cfg.lr_final <= cfg.lr, "--lr-final must be in [0, lr]"),
-        (cfg.max_steps >= 1 and cfg.eval_every >= 1, "--max-steps and --eval-every must be >= 1"),
-        (cfg.patience is None or cfg.patience >= 1, "--patience must be >= 1 (or None)"),
-        (len(cfg.hidden) >= 1 and min(cfg.hidden) >= 1, "--hidden needs widths >= 1"),
-        (cfg.n_val >= 1 and cfg.n_test >= 1, "--n-val and --n-test must be >= 1"),
-    ]
-    for ok, msg in checks:
-        if not ok:
-            raise ValueError(msg)
+    check_config(cfg, BUDGETS, [(len(cfg.hidden) >= 1 and min(cfg.hidden) >= 1,
+                                 "--hidden needs widths >= 1")])
     return load_chain(cfg.urdf, cfg.ee)
 
 

@@ -24,7 +24,16 @@ from ..baselines.supervised import train_supervised
 from ..core.checkpoint import FORMAT, VERSION, atomic_save, atomic_write_text, read_checkpoint
 from ..core.trainer import CollaborativeTrainer
 from ..tasks import griewank as task
-from .common import aggregate_seeds, markdown_table, neg_log_error, plot_curves, prepare_out, write_json
+from .common import (
+    aggregate_seeds,
+    check_config,
+    markdown_table,
+    neg_log_error,
+    plot_curves,
+    prepare_out,
+    preset,
+    write_json,
+)
 
 __all__ = ["GriewankConfig", "PAPER", "config_for", "run"]
 
@@ -107,31 +116,17 @@ BUDGETS: dict[str, dict[str, Any]] = {
 
 def config_for(budget: str, **overrides: Any) -> GriewankConfig:
     """The preset of ``budget`` with ``overrides`` on top."""
-    if budget not in BUDGETS:
-        raise ValueError(f"unknown budget {budget!r}; choose one of {sorted(BUDGETS)}")
-    fields: dict[str, Any] = {"budget": budget, **BUDGETS[budget], **overrides}
-    return dataclasses.replace(GriewankConfig(), **fields)
+    cfg: GriewankConfig = preset(GriewankConfig, BUDGETS, budget, **overrides)
+    return cfg
 
 
 def validate(cfg: GriewankConfig) -> None:
-    if cfg.budget not in BUDGETS:
-        raise ValueError(f"unknown budget {cfg.budget!r}; choose one of {sorted(BUDGETS)}")
-    checks = [
+    check_config(cfg, BUDGETS, [
         (cfg.seeds >= 1, "--seeds must be >= 1"),
-        (cfg.n_networks >= 2, "--n-networks must be >= 2 (paper: 3)"),
-        (cfg.batch_size >= 1, "--batch-size must be >= 1"),
-        (cfg.lr > 0 and math.isfinite(cfg.lr), "--lr must be a positive number"),
-        (0 <= cfg.lr_final <= cfg.lr, "--lr-final must be in [0, lr]"),
-        (cfg.max_steps >= 1 and cfg.eval_every >= 1, "--max-steps and --eval-every must be >= 1"),
-        (cfg.patience is None or cfg.patience >= 1, "--patience must be >= 1 (or None)"),
         (len(cfg.hidden) >= 1 and min(cfg.hidden) >= 1, "--hidden needs widths >= 1"),
         (cfg.input_scale != 0 and cfg.output_scale != 0, "--input-scale/--output-scale must be non-zero"),
-        (cfg.n_val >= 1 and cfg.n_test >= 1, "--n-val and --n-test must be >= 1"),
         (cfg.spread_slope is None or cfg.spread_slope > 0, "--spread-slope must be > 0"),
-    ]
-    for ok, msg in checks:
-        if not ok:
-            raise ValueError(msg)
+    ])
 
 
 def _factory(cfg: GriewankConfig) -> Any:

@@ -12,7 +12,6 @@ end-effector (the paper's metric, its 100-target test set = our first 100 target
 
 from __future__ import annotations
 
-import dataclasses
 import math
 import shutil
 import time
@@ -31,7 +30,7 @@ from ..core.checkpoint import FORMAT, VERSION, atomic_save, atomic_write_text
 from ..core.trainer import CollaborativeTrainer
 from ..tasks import ik as task
 from ..tasks.kinematics import KinematicChain, load_chain
-from .common import markdown_table, neg_log_error, plot_curves, prepare_out, write_json
+from .common import check_config, markdown_table, neg_log_error, plot_curves, prepare_out, preset, write_json
 
 __all__ = ["IKConfig", "PAPER", "BUDGETS", "config_for", "run", "save_ik_checkpoint"]
 
@@ -124,33 +123,21 @@ BUDGETS: dict[str, dict[str, Any]] = {
 
 def config_for(budget: str, **overrides: Any) -> IKConfig:
     """The preset of ``budget`` with ``overrides`` on top."""
-    if budget not in BUDGETS:
-        raise ValueError(f"unknown budget {budget!r}; choose one of {sorted(BUDGETS)}")
-    return dataclasses.replace(IKConfig(), **{"budget": budget, **BUDGETS[budget], **overrides})
+    cfg: IKConfig = preset(IKConfig, BUDGETS, budget, **overrides)
+    return cfg
 
 
 def validate(cfg: IKConfig) -> KinematicChain:
     """Check the configuration before any work; returns the chain."""
-    if cfg.budget not in BUDGETS:
-        raise ValueError(f"unknown budget {cfg.budget!r}; choose one of {sorted(BUDGETS)}")
-    checks = [
+    check_config(cfg, BUDGETS, [
         (len(cfg.sizes) >= 1 and min(cfg.sizes) >= 1, "--sizes needs widths >= 1"),
         (cfg.depth >= 1, "--depth must be >= 1"),
-        (cfg.n_networks >= 2, "--n-networks must be >= 2 (paper: 3)"),
-        (cfg.batch_size >= 1, "--batch-size must be >= 1"),
-        (cfg.lr > 0 and math.isfinite(cfg.lr), "--lr must be a positive number"),
-        (0 <= cfg.lr_final <= cfg.lr, "--lr-final must be in [0, lr]"),
-        (cfg.max_steps >= 1 and cfg.eval_every >= 1, "--max-steps and --eval-every must be >= 1"),
         (cfg.baseline_steps is None or cfg.baseline_steps >= 1, "--baseline-steps must be >= 1"),
         (cfg.ensemble_steps is None or cfg.ensemble_steps >= 1, "--ensemble-steps must be >= 1"),
         (cfg.ensemble_parts >= 1, "--ensemble-parts must be >= 1"),
         (cfg.jacobian_retries >= 1 and cfg.jacobian_iterations >= 1, "--jacobian-* must be >= 1"),
-        (cfg.n_val >= 1 and cfg.n_test >= 1, "--n-val and --n-test must be >= 1"),
         (1 <= cfg.n_paper_test <= cfg.n_test, "--n-paper-test must be in [1, n_test]"),
-    ]
-    for ok, msg in checks:
-        if not ok:
-            raise ValueError(msg)
+    ])
     chain = load_chain(cfg.urdf, cfg.ee)
     if not 0 <= cfg.ensemble_joint < chain.dof:
         raise ValueError(f"--ensemble-joint must be in [0, {chain.dof}) for this chain")
