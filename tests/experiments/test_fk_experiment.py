@@ -34,3 +34,11 @@ def test_bad_config_fails_before_any_work(tmp_path: Path, bad: dict) -> None:
     with pytest.raises(ValueError):
         exp.run(exp.config_for("quick", out=tmp_path / "run", **{**TINY, **bad}))
     assert not (tmp_path / "run").exists()
+
+
+@pytest.mark.slow
+def test_quick_budget_thetas_within_15_percent_of_phi(tmp_path: Path) -> None:
+    """The issue's FK goal, on the real quick preset (a few minutes on 2 cores)."""
+    results = exp.run(exp.config_for("quick", out=tmp_path / "run", quiet=True))
+    for name, ratio in results["ratio_to_phi"].items():
+        assert ratio <= 1.15, (name, ratio)

@@ -54,3 +54,13 @@ def test_quick_preset_is_the_200_wide_network() -> None:
     cfg = exp.config_for("quick")
     assert cfg.sizes == (200,) and cfg.depth == 3 and cfg.lr_schedule == "cosine" and cfg.rank_on == "bounded"
     assert exp.config_for("paper").sizes == (200, 1000, 3000)
+
+
+@pytest.mark.slow
+def test_quick_budget_goal(tmp_path: Path) -> None:
+    """The issue's quick-budget goal on the real preset (about 4-8 minutes here): CNT [200]*3
+    <= 2.5 cm and below phi and the ensemble."""
+    rows = exp.run(exp.config_for("quick", out=tmp_path / "run", quiet=True))["rows"]
+    for i in (1, 2, 3):
+        cnt = rows[f"theta{i}@200"]["mean"]
+        assert cnt <= 2.5 and cnt < rows["phi@200"]["mean"] and cnt < rows["ensemble@200"]["mean"]
