@@ -163,8 +163,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"cntrain: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt as exc:
-        print(f"cntrain: interrupted ({exc or 'no checkpoint yet'}); rerun with --resume to continue",
-              file=sys.stderr)
+        hint = "" if "--overwrite" in str(exc) else "; rerun with --resume to continue"
+        print(f"cntrain: interrupted ({exc or 'no checkpoint yet'}){hint}", file=sys.stderr)
         return 130
 
 

@@ -46,7 +46,7 @@ class FKConfig:
     ``--budget quick`` swaps in the short preset (``BUDGETS``) before other flags apply."""
 
     budget: Budget = "paper"
-    """quick (about 2 min on 2 CPU cores) or paper (train to the plateau)."""
+    """quick (10k steps, about 2.5 min on 2 CPU cores) or paper (train to the plateau)."""
     out: Path = Path("runs/fk")
     """Output folder for results.json, table.md, curves.png, config.json, checkpoints/."""
     overwrite: bool = False
@@ -141,6 +141,8 @@ def run(cfg: FKConfig) -> dict[str, Any]:
                                        task={"kind": "fk", "chain": chain.to_dict()}, **sched)
         res = trainer.fit(sample, max_steps=cfg.max_steps, val_inputs=q_val, eval_every=cfg.eval_every,
                           patience=cfg.patience)
+        if res.stop_reason == "interrupted":
+            raise KeyboardInterrupt("fk has no --resume; rerun with --overwrite")
         trainer.save(cfg.out / "checkpoints" / "cnt.pt")
         phi = train_supervised(factory, sample, chain.fk, critic, max_steps=res.steps,
                                schedule_steps=cfg.max_steps, val_inputs=q_val, eval_every=cfg.eval_every,

@@ -58,7 +58,7 @@ class IKConfig:
     ``--budget quick`` swaps in the short preset (``BUDGETS``) before other flags apply."""
 
     budget: Budget = "paper"
-    """quick (about 3 min on 2 CPU cores, [200]*3 only) or paper (all sizes, long schedule)."""
+    """quick ([200]*3 only, 12k steps: 495 s measured on a shared 2-core machine) or paper (all sizes)."""
     out: Path = Path("runs/ik")
     """Output folder for results.json, table.md, curves_<size>.png, config.json, checkpoints/."""
     overwrite: bool = False
@@ -184,7 +184,7 @@ def run_size(cfg: IKConfig, chain: KinematicChain, width: int, x_val: Tensor, x_
         res = trainer.fit(sample, max_steps=cfg.max_steps, val_inputs=x_val, eval_every=cfg.eval_every,
                           patience=None)
         if res.stop_reason == "interrupted":
-            raise KeyboardInterrupt("interrupted (no IK checkpoint to resume)")
+            raise KeyboardInterrupt("ik has no --resume; rerun with --overwrite")
         bounds = [] if not raw else task.bound_layers(chain)
         nets = [nn.Sequential(n, *bounds) if raw else n for n in res.networks]
         for i, net in enumerate(nets):
