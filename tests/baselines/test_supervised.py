@@ -56,3 +56,20 @@ def test_bad_loss() -> None:
     with pytest.raises(ValueError, match="loss"):
         train_supervised(lambda: cntrain.mlp(1, [4], 1), sampler, label, critic, loss="huber",  # type: ignore[arg-type]
                          max_steps=1, val_inputs=X_VAL)
+
+
+def test_pairs_and_objective_modes() -> None:
+    def pairs(b: int, g: torch.Generator) -> tuple[torch.Tensor, torch.Tensor]:
+        x = sampler(b, g)
+        return x, label(x)
+
+    kw = dict(lr=3e-3, batch_size=64, max_steps=600, val_inputs=X_VAL, eval_every=300, quiet=True)
+    by_pairs = train_supervised(lambda: cntrain.mlp(1, [32, 32], 1), pairs, None, critic, **kw)  # type: ignore[arg-type]
+    by_objective = train_supervised(lambda: cntrain.mlp(1, [32, 32], 1), sampler, None, critic,  # type: ignore[arg-type]
+                                    objective=lambda x, y: (y - label(x)).abs().mean(), **kw)
+    by_label = train_supervised(lambda: cntrain.mlp(1, [32, 32], 1), sampler, label, critic, **kw)  # type: ignore[arg-type]
+    assert -by_label.best_val < 0.15  # the three are the same L1 regression on the same batches
+    assert by_pairs.best_val == pytest.approx(by_label.best_val, rel=1e-5)
+    assert by_objective.best_val == pytest.approx(by_label.best_val, rel=1e-5)
+    with pytest.raises(ValueError, match="pairs"):
+        train_supervised(lambda: cntrain.mlp(1, [4], 1), sampler, None, critic, max_steps=1, val_inputs=X_VAL)
