@@ -64,3 +64,14 @@ def test_quick_budget_goal(tmp_path: Path) -> None:
     for i in (1, 2, 3):
         cnt = rows[f"theta{i}@200"]["mean"]
         assert cnt <= 2.5 and cnt < rows["phi@200"]["mean"] and cnt < rows["ensemble@200"]["mean"]
+
+
+def test_other_serial_chain(tmp_path: Path) -> None:
+    from tests.tasks.test_kinematics import TWO_LINK
+
+    (tmp_path / "arm.urdf").write_text(TWO_LINK)
+    doc = exp.run(exp.config_for("quick", out=tmp_path / "r", urdf=tmp_path / "arm.urdf", ee="tip",
+                                 **{**TINY, "ensemble_joint": 2, "jacobian_retries": 2,
+                                    "jacobian_iterations": 30}))
+    assert doc["chain"]["joints"] == ["j1", "j2", "j3"] and doc["rows"]["jacobian"]["success_rate"] > 0.9
+    assert "theta1@8" in doc["rows"]

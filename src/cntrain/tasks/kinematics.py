@@ -237,7 +237,12 @@ class KinematicChain:
                 chain = pk.build_serial_chain_from_urdf(self.urdf_text.encode(), self.ee)
             except Exception as exc:  # its URDF parser is stricter (e.g. <limit> needs effort, velocity)
                 raise ValueError(f"pytorch-kinematics cannot read URDF {self.source}: {exc}") from exc
-            self._pk[dtype] = chain.to(dtype=dtype)
+            chain = chain.to(dtype=dtype)
+            # continuous joints come with infinite limits, on which its IK's limit enforcement
+            # (wrap to the middle of the limits) returns NaN: give them this chain's [-pi, pi]
+            chain.low = self.lower.to(dtype)
+            chain.high = self.upper.to(dtype)
+            self._pk[dtype] = chain
         return self._pk[dtype]
 
     def fk_pk(self, q: Tensor) -> Tensor:
