@@ -18,6 +18,7 @@ def test_oracle_improves_the_pendulum_return() -> None:
     )
     first, best = res.history.val_score[0][0], res.best_val
     torch.manual_seed(0)
-    init = float(pend.rollout(x_val, pend.make_policy(horizon=10)(x_val))[0].mean())
+    with torch.no_grad():
+        init = float(pend.rollout(x_val, pend.make_policy(horizon=10)(x_val))[0].mean())
     assert best > first and best > init + 5
     assert res.steps == 300 and res.stop_reason == "max_steps"

@@ -15,7 +15,7 @@ from pathlib import Path
 from torch import Tensor, nn
 
 from ..core.trainer import Sampler, Schedule
-from .supervised import SupervisedResult, train_single
+from .supervised import SupervisedResult, train_supervised
 
 __all__ = ["train_gradient_oracle"]
 
@@ -41,17 +41,15 @@ def train_gradient_oracle(
     better) by gradient ascent.  Validation scores ``objective`` on ``val_inputs``
     through the critic protocol (``y: [1, M, out]``)."""
 
-    def loss(x: Tensor, y: Tensor) -> Tensor:
-        return -objective(x, y).mean()
-
     def critic(x: Tensor, y: Tensor) -> Tensor:  # [M, in], [1, M, out] -> [1, M]
         return objective(x, y[0]).unsqueeze(0)
 
-    return train_single(
+    return train_supervised(
         model,
         inputs,
-        loss,
+        None,
         critic,
+        objective=lambda x, y: -objective(x, y).mean(),
         max_steps=max_steps,
         val_inputs=val_inputs,
         lr=lr,
