@@ -32,6 +32,7 @@ def test_writes_results_layout(tmp_path: Path) -> None:
         "returns_hist.png",
         "theta_t.png",
         "checkpoints/cnt.pt",
+        "checkpoints/policy.pt",
         "checkpoints/oracle.pt",
     ):
         assert (out / name).is_file(), name
@@ -99,3 +100,16 @@ def test_select_by_episodes_keeps_each_network_at_its_best_simulated_return(tmp_
         assert sel["kept_sim_return"][i] == max(per_step)
         assert sel["kept_step"][i] == sel["steps"][per_step.index(max(per_step))]
     assert doc["chosen"] == f"theta{1 + sel['kept_sim_return'].index(max(sel['kept_sim_return']))}"
+
+
+def test_policy_checkpoint_holds_the_scored_network(tmp_path: Path) -> None:
+    import numpy as np
+
+    from cntrain import load
+    from cntrain.tasks import pendulum as task
+
+    kw = {**TINY, "episodes": (3,), "methods": ("cnt",), "n_val_episodes": 8}
+    doc = exp.run(exp.config_for("quick", out=tmp_path / "s", **kw))
+    net = load(tmp_path / "s" / "checkpoints" / "policy.pt")
+    again = task.run_episodes(task.network_planner(net), range(10_000, 10_003), apply=5)[0]
+    assert float(np.mean(again)) == doc["rows"][doc["chosen"]]["mean"]

@@ -232,6 +232,10 @@ def _train(cfg: PendulumConfig, out: Path, dp: DPController | None) -> dict[str,
         if cfg.rank_on == "raw":  # deploy raw networks with the same bound the critic applied
             res.networks = [torch.nn.Sequential(net, task.bound_torques()) for net in res.networks]
         got["cnt"], got["wall_s"]["cnt"] = res, res.wall_s
+        # the networks as deployed and scored (cnt.pt is the resumable training state)
+        atomic_save({"format": FORMAT, "version": VERSION, "inference": res.networks[res.chosen],
+                     "networks": res.networks, "chosen": res.chosen, "config": dataclasses.asdict(cfg)},
+                    out / "checkpoints" / "policy.pt")
         for i in range(cfg.n_networks):
             got["curves"][f"theta{i + 1}"] = (res.history.samples, [r[i] for r in res.history.val_score])
     if "oracle" in cfg.methods:
@@ -476,7 +480,7 @@ def run(cfg: PendulumConfig) -> dict[str, Any]:
     }
     notes = [
         f"budget `{cfg.budget}`; episodes start at `reset(seed={cfg.eval_seed} + e)`; chosen network "
-        f"(selection={cfg.selection}): {chosen}; training wall s: "
+        f"(select_by={cfg.select_by}, selection={cfg.selection}): {chosen}; training wall s: "
         + ", ".join(f"{k} {v:.0f}" for k, v in trained["wall_s"].items()),
         "geomean = -exp(mean(log(-return))); the paper's Table 4 is its *best* 100-episode window, "
         "shown beside our first 100 episodes; our best window over the long run is its own column.",
