@@ -1,0 +1,204 @@
+"""Drum strikes with millisecond timing (paper Section 4.4, Table 6): inputs, scores, playback.
+
+A network maps a 200 ms window of desired onsets (and the stick's state) to 40 motor
+velocity commands for the drumstick of :mod:`cntrain.tasks.drum_plant` (a plant of **our**
+choosing: the paper does not describe its robot).  Conventions, all ours:
+
+* time is in ms; the plant step ``t`` covers ``[t, t+1)`` and an onset there is at time ``t``;
+  an onset at time ``tau`` falls in bin ``floor(tau / bin_ms)``;
+* input ``x: [B, 32]`` = ``(phi / phi_max, omega / command_scale, 20 bins of the window,
+  10 bins of the next 100 ms)``; output ``y: [B, 40]`` commands in rad/s;
+* **evaluation metric** (the paper's, strict): produced onsets counted into 10 ms bins,
+  cosine against the 0/1 target bins -- an onset outside its target's bin is wrong, however
+  close (:func:`strict_cosine`); 1 when both are empty, 0 when exactly one is;
+* **training critic** (ours; ranking needs signal): see :func:`make_critic`.
+"""
+
+from __future__ import annotations
+
+import functools
+from collections.abc import Callable, Sequence
+from typing import Literal
+
+import numpy as np
+import torch
+from torch import Tensor, nn
+
+from ..nets import Affine, mlp
+from .drum_plant import DrumConfig, PlantParams, StickState, commands_to_ms, simulate
+
+__all__ = ["CriticKind", "Policy", "Playback", "window_inputs", "train_cosine",
+           "make_critic", "strict_cosine", "timing_error_ms", "play", "make_network"]
+
+CriticKind = Literal["plain", "wide", "soft", "dense"]
+Policy = Callable[[Tensor], Tensor]  # x: [B, n_inputs] -> commands [B, n_commands]
+
+
+def window_inputs(state: StickState, bins: Tensor, cfg: DrumConfig) -> Tensor:
+    """Network input ``[B, 32]`` from the state and ``bins: [B, 30]`` (0/1: window + look-ahead)."""
+    head = torch.stack([state.phi / cfg.phi_max, state.omega / cfg.command_scale], dim=-1)
+    return torch.cat([head, bins.to(head.dtype)], dim=-1)
+
+
+def _cos(a: Tensor, b: Tensor) -> Tensor:
+    """Cosine over the last dim with the empty conventions: 1 if both are zero, 0 if one is."""
+    na, nb = a.norm(dim=-1), b.norm(dim=-1)
+    cos = (a * b).sum(-1) / (na * nb).clamp_min(1e-12)
+    both_empty = (na == 0) & (nb == 0)
+    return torch.where(both_empty, 1.0, torch.where((na == 0) | (nb == 0), 0.0, cos))
+
+
+@functools.lru_cache(maxsize=16)
+def _kernels(n_bins: int, bin_ms: int, length: int, sigma: float) -> tuple[Tensor, Tensor]:
+    """``(bumps [n_bins, length], smooth [length, length])``: a Gaussian bump of width
+    ``sigma`` ms at each bin centre, and the matrix that puts one on every ms."""
+    t = torch.arange(length, dtype=torch.float32)
+    centres = torch.arange(n_bins, dtype=torch.float32) * bin_ms + (bin_ms - 1) / 2
+    bumps = torch.exp(-((t - centres[:, None]) ** 2) / (2 * sigma**2))
+    smooth = torch.exp(-((t[:, None] - t[None, :]) ** 2) / (2 * sigma**2))
+    return bumps, smooth
+
+
+def train_cosine(target_bins: Tensor, produced: Tensor, cfg: DrumConfig, sigma: float,
+                 floor: float | None = None) -> Tensor:
+    """Smoothed cosine of one window: targets (``target_bins: [M, n_bins]`` 0/1, a Gaussian
+    bump of width ``sigma`` ms at each bin centre) against ``produced: [M, T]`` (a per-ms
+    train, e.g. 0/1 onsets, each ms smoothed by the same bump) -> ``[M]``.
+
+    With ``floor``, the produced train's norm in the denominator is at least ``floor``
+    times the target's, so a faint train of the right shape scores ``amplitude / floor``,
+    not 1; windows without targets then score ``1 - min(1, |produced| / (floor |bump|))``."""
+    bumps, smooth = _kernels(target_bins.shape[-1], cfg.bin_ms, produced.shape[-1], float(sigma))
+    target, made = target_bins.to(produced.dtype) @ bumps, produced @ smooth
+    if floor is None:
+        return _cos(target, made)
+    nt, nm = target.norm(dim=-1), made.norm(dim=-1)
+    bump = bumps[0].norm()
+    cos = (target * made).sum(-1) / (nt * torch.maximum(nm, floor * nt)).clamp_min(1e-12)
+    return torch.where(nt == 0, 1.0 - (nm / (floor * bump)).clamp(max=1.0), cos)
+
+
+def make_critic(cfg: DrumConfig, kind: CriticKind = "dense", wide_sigma_ms: float = 20.0,
+                soft_height: float = 0.1, soft_sigma_ms: float = 3.0, soft_floor: float = 0.5,
+                soft_weight: float = 0.5) -> Callable[[Tensor, Tensor], Tensor]:
+    """Training critic ``critic(x: [B, 32], y: [N, B, 40]) -> [N, B]`` (higher is better).
+
+    Each of the N * B command windows is played on the nominal plant from the state in x;
+    what it produced is scored against the window's target bins:
+
+    * ``plain``: smoothed cosine of onset trains (bumps of ``sigma_ms``) -- ties all
+      networks that do not strike yet (score 0), and all silent ones on empty windows;
+    * ``wide``: the same with bumps of ``wide_sigma_ms``;
+    * ``soft``: the targets against a *soft strike train*
+      ``relu(-omega) / command_scale * exp(-phi / soft_height)`` (downward speed near the
+      head; non-zero before any onset), bumps of ``soft_sigma_ms``, with the amplitude
+      floor ``soft_floor`` (see :func:`train_cosine`) so hovering slowly near the head at
+      the right time does not score like a strike;
+    * ``dense`` (default): ``plain + soft_weight * soft``.
+    """
+    if kind not in ("plain", "wide", "soft", "dense"):
+        raise ValueError(f"critic kind must be plain|wide|soft|dense, got {kind!r}")
+
+    def critic(x: Tensor, y: Tensor) -> Tensor:
+        n, b, k = y.shape
+        xs = x.unsqueeze(0).expand(n, b, x.shape[-1]).reshape(n * b, -1)
+        state = StickState(xs[:, 0] * cfg.phi_max, xs[:, 1] * cfg.command_scale,
+                           torch.zeros(n * b, cfg.plant.delay_ms))
+        trace = simulate(state, commands_to_ms(y.reshape(n * b, k), cfg), cfg)
+        bins = xs[:, 2 : 2 + cfg.n_bins]
+        score = torch.zeros(n * b)
+        if kind != "soft":
+            sigma = wide_sigma_ms if kind == "wide" else cfg.sigma_ms
+            score = score + train_cosine(bins, trace.onsets.to(y.dtype), cfg, sigma)
+        if kind in ("soft", "dense"):
+            soft = (-trace.omega).clamp_min(0) / cfg.command_scale * torch.exp(-trace.phi / soft_height)
+            weight = soft_weight if kind == "dense" else 1.0
+            score = score + weight * train_cosine(bins, soft, cfg, soft_sigma_ms, soft_floor)
+        return score.view(n, b)
+
+    critic.__qualname__ = f"drum_critic[{kind}]"
+    return critic
+
+
+def _bin_counts(times_ms: Sequence[float] | np.ndarray, n_bins: int, bin_ms: int) -> np.ndarray:
+    idx = np.floor(np.asarray(times_ms, dtype=np.float64) / bin_ms).astype(np.int64)
+    idx = idx[(idx >= 0) & (idx < n_bins)]
+    return np.bincount(idx, minlength=n_bins).astype(np.float64)
+
+
+def strict_cosine(target_ms: Sequence[float] | np.ndarray, produced_ms: Sequence[float] | np.ndarray,
+                  duration_ms: float, bin_ms: int = 10) -> float:
+    """The paper's metric over a whole performance: target bins (0/1) against produced
+    onset counts per ``bin_ms`` bin; 1.0 when both are empty, 0.0 when exactly one is."""
+    n_bins = max(1, int(np.ceil(duration_ms / bin_ms)))
+    t = np.minimum(_bin_counts(target_ms, n_bins, bin_ms), 1.0)
+    p = _bin_counts(produced_ms, n_bins, bin_ms)
+    nt, np_ = float(np.linalg.norm(t)), float(np.linalg.norm(p))
+    if nt == 0 and np_ == 0:
+        return 1.0
+    if nt == 0 or np_ == 0:
+        return 0.0
+    return float(t @ p / (nt * np_))
+
+
+def timing_error_ms(target_ms: Sequence[float] | np.ndarray, produced_ms: Sequence[float] | np.ndarray,
+                    tolerance_ms: float = 10.0) -> tuple[float, int]:
+    """Mean absolute timing error (ms) of matched onsets and their number: targets in time
+    order, each matched to the nearest unused produced onset within ``tolerance_ms``.
+    ``(nan, 0)`` when nothing matches."""
+    produced = sorted(float(p) for p in produced_ms)
+    used = [False] * len(produced)
+    errors: list[float] = []
+    for tau in sorted(float(t) for t in target_ms):
+        i = int(np.searchsorted(produced, tau - tolerance_ms))
+        best, best_err = -1, tolerance_ms
+        while i < len(produced) and produced[i] <= tau + tolerance_ms:
+            if not used[i] and abs(produced[i] - tau) <= best_err:
+                best, best_err = i, abs(produced[i] - tau)
+            i += 1
+        if best >= 0:
+            used[best] = True
+            errors.append(best_err)
+    return (float(np.mean(errors)) if errors else float("nan")), len(errors)
+
+
+class Playback:
+    """Result of :func:`play`: ``loudness, phi: [R, T]`` per ms (onsets where loudness > 0)."""
+
+    def __init__(self, loudness: Tensor, phi: Tensor) -> None:
+        self.loudness, self.phi = loudness, phi
+
+    def onset_times(self, r: int) -> np.ndarray:
+        """Onset times (ms) of performance ``r``."""
+        return (self.loudness[r] > 0).nonzero().squeeze(-1).double().numpy()
+
+
+@torch.no_grad()
+def play(policy: Policy, targets: Tensor, cfg: DrumConfig, params: PlantParams | None = None,
+         start_phi: float = 0.0) -> Playback:
+    """Play ``targets: [R, T]`` (0/1 per ms, ``T`` a multiple of ``window_ms``) window after
+    window: every ``window_ms`` the policy gets the measured state and the target bins of
+    the window and look-ahead, and its commands run on the plant (``params``: default the
+    nominal one); the state (and any delayed commands) carries over.  Sticks start at rest."""
+    p = params or cfg.plant
+    r, t_len = targets.shape
+    if t_len % cfg.window_ms:
+        raise ValueError(f"performance length {t_len} ms is not a multiple of {cfg.window_ms} ms")
+    pad = torch.zeros(r, cfg.lookahead_ms, dtype=targets.dtype)
+    bins = torch.cat([targets, pad], -1).view(r, -1, cfg.bin_ms).amax(-1).float()  # [R, bins]
+    state = StickState.rest(r, start_phi, p.delay_ms)
+    louds, phis = [], []
+    span = cfg.n_bins + cfg.n_lookahead_bins
+    for w in range(t_len // cfg.window_ms):
+        x = window_inputs(state, bins[:, w * cfg.n_bins : w * cfg.n_bins + span], cfg)
+        u = policy(x)
+        trace = simulate(state, commands_to_ms(u, cfg), cfg, p)
+        louds.append(trace.loudness)
+        phis.append(trace.phi)
+        state = trace.state
+    return Playback(torch.cat(louds, -1), torch.cat(phis, -1))
+
+
+def make_network(cfg: DrumConfig, hidden: Sequence[int] = (256, 256)) -> nn.Sequential:
+    """``32 -> ReLU MLP -> 40``, then ``command_scale * tanh`` (commands in rad/s)."""
+    return nn.Sequential(*mlp(cfg.n_inputs, hidden, cfg.n_commands), nn.Tanh(), Affine(cfg.command_scale))

@@ -1,0 +1,163 @@
+"""The drumstick plant (paper Section 4.4; the plant itself is **our** choice).
+
+The paper's Section 4.4 does not describe its robot, so this 1-DoF stick is our own
+documented model (spec: ``shared/reference/drum.md``), simulated at 1 ms:
+
+* state: stick angle ``phi`` (rad, 0 = on the drum head, positive = raised) and angular
+  velocity ``omega`` (rad/s);
+* command ``u``: a motor velocity command held for 5 ms, limited to ``[-u_max, u_max]``;
+* motor velocity loop, first order, semi-implicit Euler:
+  ``omega += dt (u - omega) / tau``, then ``phi += dt omega``;
+* upper stop: ``phi > phi_max`` -> ``phi = phi_max``, ``omega = min(omega, 0)``;
+* contact: ``phi < 0`` with ``omega < 0`` -> ``phi = 0``, impact speed ``v = -omega``,
+  an **onset** (loudness ``v``) at that millisecond if ``v >= min_onset_speed``, and a
+  rebound ``omega = e v`` (slower contacts rebound silently).
+
+Every constant lives in :class:`DrumConfig`; :class:`PlantParams` holds the physical ones
+that the "real world" stand-in perturbs.  All functions are batched over ``M`` sticks
+(``M = N * B`` in the critic).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+
+import torch
+from torch import Tensor
+
+__all__ = ["DrumConfig", "PlantParams", "StickState", "Trace", "commands_to_ms", "simulate"]
+
+
+@dataclass(frozen=True)
+class PlantParams:
+    """Physical constants of the stick (the ones the real-world stand-in perturbs)."""
+
+    tau_s: float = 0.020
+    """Time constant of the motor velocity loop (s)."""
+    restitution: float = 0.6
+    """Rebound speed / impact speed."""
+    u_max: float = 30.0
+    """Command limit (rad/s): commands are clipped to [-u_max, u_max]."""
+    delay_ms: int = 0
+    """Actuation delay (ms): the command reaches the motor this many ms late."""
+
+
+@dataclass(frozen=True)
+class DrumConfig:
+    """Every constant of the drum task (our choices where the paper is silent)."""
+
+    plant: PlantParams = dataclasses.field(default_factory=PlantParams)
+    """Nominal plant: the one training and the scripted controller's model use."""
+    phi_max: float = 1.0
+    """Upper stop (rad)."""
+    min_onset_speed: float = 3.0
+    """Slowest impact (rad/s) that sounds (an onset)."""
+    dt_ms: int = 1
+    """Simulation step (ms)."""
+    hold_ms: int = 5
+    """Each command is held this long."""
+    window_ms: int = 200
+    """Network query interval (paper: 200 ms)."""
+    lookahead_ms: int = 100
+    """Look-ahead of the network input into the next window."""
+    bin_ms: int = 10
+    """Onset bins of the input and of the strict metric (paper: 10 ms)."""
+    command_scale: float = 30.0
+    """Network outputs are ``command_scale * tanh(h)`` (rad/s)."""
+    sigma_ms: float = 3.0
+    """Width of the Gaussian bump per onset in the training critic's onset trains."""
+    min_ioi_ms: int = 60
+    """Shortest inter-onset interval of the test rhythms (the plant plays it: tested)."""
+
+    @property
+    def n_commands(self) -> int:
+        """Commands per window (40)."""
+        return self.window_ms // self.hold_ms
+
+    @property
+    def n_bins(self) -> int:
+        """Target bins of one window (20)."""
+        return self.window_ms // self.bin_ms
+
+    @property
+    def n_lookahead_bins(self) -> int:
+        """Target bins of the look-ahead (10)."""
+        return self.lookahead_ms // self.bin_ms
+
+    @property
+    def n_inputs(self) -> int:
+        """Network inputs: phi / phi_max, omega / command_scale, window bins, look-ahead bins (32)."""
+        return 2 + self.n_bins + self.n_lookahead_bins
+
+
+@dataclass
+class StickState:
+    """Batched plant state: ``phi, omega: [M]``; ``pending: [M, delay_ms]`` commands
+    already sent but not yet at the motor (empty without delay)."""
+
+    phi: Tensor
+    omega: Tensor
+    pending: Tensor
+
+    @staticmethod
+    def rest(m: int, phi: float = 0.0, delay_ms: int = 0) -> StickState:
+        """``m`` sticks at rest at angle ``phi``, nothing pending."""
+        return StickState(torch.full((m,), float(phi)), torch.zeros(m), torch.zeros(m, delay_ms))
+
+
+@dataclass
+class Trace:
+    """One simulated stretch: ``phi, omega, loudness: [M, T]`` (after each ms;
+    ``loudness > 0`` exactly at onsets) and the final ``state``."""
+
+    phi: Tensor
+    omega: Tensor
+    loudness: Tensor
+    state: StickState
+
+    @property
+    def onsets(self) -> Tensor:
+        """``[M, T]`` bool: an onset in that millisecond."""
+        return self.loudness > 0
+
+
+def commands_to_ms(u: Tensor, cfg: DrumConfig) -> Tensor:
+    """Hold each command for ``hold_ms``: ``u: [M, K] -> [M, K * hold_ms / dt_ms]``."""
+    return u.repeat_interleave(cfg.hold_ms // cfg.dt_ms, dim=-1)
+
+
+def simulate(state: StickState, u_ms: Tensor, cfg: DrumConfig, params: PlantParams | None = None) -> Trace:
+    """Run the plant over ``u_ms: [M, T]`` (one command per ms, e.g. from
+    :func:`commands_to_ms`) from ``state`` (not modified).  With ``params.delay_ms = d``
+    the motor sees ``state.pending`` first, and the last ``d`` commands stay pending."""
+    p = params or cfg.plant
+    d = p.delay_ms
+    if state.pending.shape[-1] != d:
+        raise ValueError(f"state holds {state.pending.shape[-1]} pending commands, the plant delays {d} ms")
+    applied = torch.cat([state.pending, u_ms], dim=-1) if d else u_ms
+    applied = applied.clamp(-p.u_max, p.u_max)
+    dt = cfg.dt_ms / 1000.0
+    a = dt / p.tau_s
+    m, steps = u_ms.shape
+    phi, omega = state.phi.clamp(min=0.0), state.omega.clone()  # phi >= 0: below 0 means contact
+    phis, omegas = torch.empty(m, steps), torch.empty(m, steps)
+    louds = torch.zeros(m, steps)
+    for t in range(steps):
+        omega.lerp_(applied[:, t], a)
+        phi.add_(omega, alpha=dt)
+        top = phi > cfg.phi_max
+        if top.any():
+            phi.clamp_(max=cfg.phi_max)
+            omega = torch.where(top, omega.clamp(max=0.0), omega)
+        hit = phi < 0  # only reachable moving down (omega < 0)
+        if hit.any():
+            v = torch.where(hit, -omega, 0.0)
+            louds[:, t] = torch.where(v >= cfg.min_onset_speed, v, 0.0)
+            omega = torch.where(hit, p.restitution * v, omega)
+            phi.clamp_(min=0.0)
+        phis[:, t] = phi
+        omegas[:, t] = omega
+    pending = applied[:, steps:] if d else state.pending
+    final = StickState(phi, omega, pending.clone())
+    return Trace(phis, omegas, louds, final)
