@@ -18,11 +18,12 @@ from typing import Any
 
 import tyro
 
-from .experiments import griewank
+from .experiments import drum, griewank
 
 # name -> (config class, preset builder, runner)
 EXPERIMENTS: dict[str, tuple[type, Callable[..., Any], Callable[[Any], dict[str, Any]]]] = {
     "griewank": (griewank.GriewankConfig, griewank.config_for, griewank.run),
+    "drum": (drum.DrumExperimentConfig, drum.config_for, drum.run),
 }
 
 

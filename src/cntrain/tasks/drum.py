@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import functools
 from collections.abc import Callable, Sequence
-from typing import Literal
+from typing import Literal, cast
 
 import numpy as np
 import torch
@@ -80,7 +80,8 @@ def train_cosine(target_bins: Tensor, produced: Tensor, cfg: DrumConfig, sigma: 
 
 def make_critic(cfg: DrumConfig, kind: CriticKind = "dense", wide_sigma_ms: float = 20.0,
                 soft_height: float = 0.1, soft_sigma_ms: float = 3.0, soft_floor: float = 0.5,
-                soft_weight: float = 0.5) -> Callable[[Tensor, Tensor], Tensor]:
+                soft_weight: float = 0.5, continuation_ms: int = 50,
+                count_penalty: float = 0.25) -> Callable[[Tensor, Tensor], Tensor]:
     """Training critic ``critic(x: [B, 32], y: [N, B, 40]) -> [N, B]`` (higher is better).
 
     Each of the N * B command windows is played on the nominal plant from the state in x;
@@ -95,17 +96,28 @@ def make_critic(cfg: DrumConfig, kind: CriticKind = "dense", wide_sigma_ms: floa
       floor ``soft_floor`` (see :func:`train_cosine`) so hovering slowly near the head at
       the right time does not score like a strike;
     * ``dense`` (default): ``plain + soft_weight * soft``.
+
+    Every kind but ``plain`` and ``wide`` also loses ``count_penalty`` per onset more or
+    fewer than the targets (bounces and double strikes hardly change a smoothed cosine).
+
+    The window's end state matters for the next one, so the plant runs ``continuation_ms``
+    further with ``u = 0`` and the score covers that stretch too (against the look-ahead
+    bins): a stroke left heading for the head, or a strike due early in the next window
+    that was not prepared, costs here.
     """
     if kind not in ("plain", "wide", "soft", "dense"):
         raise ValueError(f"critic kind must be plain|wide|soft|dense, got {kind!r}")
+    if not 0 <= continuation_ms <= cfg.lookahead_ms or continuation_ms % cfg.bin_ms:
+        raise ValueError(f"continuation_ms must be a multiple of {cfg.bin_ms} in [0, {cfg.lookahead_ms}]")
 
     def critic(x: Tensor, y: Tensor) -> Tensor:
         n, b, k = y.shape
         xs = x.unsqueeze(0).expand(n, b, x.shape[-1]).reshape(n * b, -1)
         state = StickState(xs[:, 0] * cfg.phi_max, xs[:, 1] * cfg.command_scale,
                            torch.zeros(n * b, cfg.plant.delay_ms))
-        trace = simulate(state, commands_to_ms(y.reshape(n * b, k), cfg), cfg)
-        bins = xs[:, 2 : 2 + cfg.n_bins]
+        u = commands_to_ms(y.reshape(n * b, k), cfg)
+        trace = simulate(state, torch.cat([u, u.new_zeros(n * b, continuation_ms)], -1), cfg)
+        bins = xs[:, 2 : 2 + cfg.n_bins + continuation_ms // cfg.bin_ms]
         score = torch.zeros(n * b)
         if kind != "soft":
             sigma = wide_sigma_ms if kind == "wide" else cfg.sigma_ms
@@ -114,6 +126,7 @@ def make_critic(cfg: DrumConfig, kind: CriticKind = "dense", wide_sigma_ms: floa
             soft = (-trace.omega).clamp_min(0) / cfg.command_scale * torch.exp(-trace.phi / soft_height)
             weight = soft_weight if kind == "dense" else 1.0
             score = score + weight * train_cosine(bins, soft, cfg, soft_sigma_ms, soft_floor)
+            score = score - count_penalty * (trace.onsets.sum(-1) - bins.sum(-1)).abs()
         return score.view(n, b)
 
     critic.__qualname__ = f"drum_critic[{kind}]"
@@ -199,6 +212,39 @@ def play(policy: Policy, targets: Tensor, cfg: DrumConfig, params: PlantParams |
     return Playback(torch.cat(louds, -1), torch.cat(phis, -1))
 
 
-def make_network(cfg: DrumConfig, hidden: Sequence[int] = (256, 256)) -> nn.Sequential:
-    """``32 -> ReLU MLP -> 40``, then ``command_scale * tanh`` (commands in rad/s)."""
+class ConvPolicy(nn.Module):
+    """Time-convolutional policy: the 30 target bins as a sequence, beside the state
+    (``phi``, ``omega``, and both times a decay over the bins); same-padded convolutions of
+    ``kernel`` bins (``channels`` wide) give ``bin_ms / hold_ms`` commands per bin, of which
+    the first 40 are kept: ``x: [B, 32] -> [B, 40]``, ``command_scale * tanh`` bounded.
+    Weights are shared over time, so "strike so many ms before a target" is learnt once."""
+
+    def __init__(self, cfg: DrumConfig, channels: Sequence[int] = (48, 48), kernel: int = 9) -> None:
+        super().__init__()
+        self.cfg = cfg
+        layers: list[nn.Module] = []
+        width = 5
+        for c in channels:
+            layers += [nn.Conv1d(width, c, kernel, padding=kernel // 2), nn.ReLU()]
+            width = c
+        self.per_bin = cfg.bin_ms // cfg.hold_ms
+        layers.append(nn.Conv1d(width, self.per_bin, 1))
+        self.body = nn.Sequential(*layers)
+        n = cfg.n_bins + cfg.n_lookahead_bins
+        self.register_buffer("decay", torch.exp(-torch.arange(n, dtype=torch.float32) / 4.0))
+
+    def forward(self, x: Tensor) -> Tensor:
+        bins = x[..., 2:]  # [B, 30]
+        phi, omega = x[..., :1].expand_as(bins), x[..., 1:2].expand_as(bins)
+        decay = cast(Tensor, self.decay).expand_as(bins)
+        seq = torch.stack([bins, phi, omega, phi * decay, omega * decay], dim=-2)  # [B, 5, 30]
+        out = self.body(seq).transpose(-1, -2).flatten(-2)[..., : self.cfg.n_commands]  # [B, 40]
+        return self.cfg.command_scale * torch.tanh(out)
+
+
+def make_network(cfg: DrumConfig, hidden: Sequence[int] = (256, 256), kind: str = "mlp") -> nn.Module:
+    """``kind="mlp"``: ``32 -> ReLU MLP -> 40``, then ``command_scale * tanh`` (commands in
+    rad/s); ``kind="conv"``: :class:`ConvPolicy` with ``hidden`` channels."""
+    if kind == "conv":
+        return ConvPolicy(cfg, hidden)
     return nn.Sequential(*mlp(cfg.n_inputs, hidden, cfg.n_commands), nn.Tanh(), Affine(cfg.command_scale))

@@ -69,7 +69,8 @@ def _uniform(lo_hi: tuple[float, float], m: int, g: torch.Generator) -> Tensor:
     return lo_hi[0] + (lo_hi[1] - lo_hi[0]) * torch.rand(m, generator=g)
 
 
-def _strokes(m: int, cfg: DrumConfig, model: StrokeModel, g: torch.Generator) -> tuple[Tensor, Tensor, Tensor]:
+def _strokes(m: int, cfg: DrumConfig, model: StrokeModel,
+             g: torch.Generator) -> tuple[Tensor, Tensor, Tensor]:
     """Run ``m`` random stroke sequences: onsets ``[m, T]`` (bool) and the state at each
     window start, ``phi, omega: [m, T / window_ms]``."""
     rest, lift, down = 0, 1, 2

@@ -1,0 +1,264 @@
+"""Drum experiment: paper Section 4.4, Table 6 (cosine similarity, simulation / real world).
+
+CNT's theta_1..3 (trained from the drum critic alone) and the hand-designed stroke
+controller play (a) held-out playable random rhythms and metric patterns on the nominal
+plant ("sim") and (b) the 3-minute human-like performance on the mismatched plant with
+audio rendering and librosa onset detection ("real", our stand-in for the robot).  Scores:
+the paper's strict 10 ms cosine; ``sim_ms_error`` = mean |timing error| of matched onsets.
+Supervised phi is impossible here: there are no labels (commands) to learn from.
+
+    cntrain reproduce drum --budget quick|paper --out DIR
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import shutil
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Literal
+
+import numpy as np
+import torch
+from torch import nn
+
+from .. import __version__
+from ..baselines.stroke import StrokeController
+from ..core.checkpoint import atomic_write_text
+from ..core.trainer import CollaborativeTrainer
+from ..tasks import drum as task
+from ..tasks import drum_material as material
+from ..tasks import drum_real as real
+from ..tasks.drum import CriticKind
+from ..tasks.drum_plant import DrumConfig
+from .common import plot_curves, prepare_out, write_json
+from .drum_report import PAPER, plot_performance, table
+
+__all__ = ["DrumExperimentConfig", "PAPER", "config_for", "run"]
+
+Budget = Literal["quick", "paper"]
+
+
+@dataclass
+class DrumExperimentConfig:
+    """Drum experiment (paper Section 4.4, Table 6); defaults: the paper budget.
+
+    ``--budget quick`` swaps in the short preset (``BUDGETS``) before other flags apply."""
+
+    budget: Budget = "paper"
+    """quick (about 3 min on 2 CPU cores) or paper (longer training)."""
+    out: Path = Path("runs/drum")
+    """Output folder for results.json, table.md, performance.png, curves.png, config.json."""
+    seed: int = 0
+    """Seeds initialisation, batches and the training rhythms."""
+    overwrite: bool = False
+    """Replace an existing output folder."""
+    resume: bool = False
+    """Continue an interrupted run in the same output folder from its checkpoint."""
+    quiet: bool = False
+    """No progress bars."""
+    task: DrumConfig = field(default_factory=DrumConfig)
+    """Plant, input and score constants (our choices; see cntrain.tasks.drum_plant)."""
+    network: Literal["conv", "mlp"] = "conv"
+    """conv: time-convolutional policy (weights shared over time); mlp: 32 -> hidden -> 40."""
+    hidden: tuple[int, ...] = (48, 48)
+    """Channels (conv) or hidden widths (mlp)."""
+    critic: CriticKind = "dense"
+    """Training critic: plain | wide | soft | dense (see cntrain.tasks.drum.make_critic)."""
+    soft_weight: float = 0.5
+    """Weight of the soft strike train in the dense critic."""
+    count_penalty: float = 0.25
+    """Score lost per onset more or fewer than the window's targets (soft, dense)."""
+    continuation_ms: int = 50
+    """The critic also scores this stretch of the next window, played with u = 0."""
+    n_networks: int = 3
+    """Networks trained together (paper: 3)."""
+    batch_size: int = 256
+    """Windows per step."""
+    lr: float = 3e-3
+    """Adam learning rate, shared by all networks."""
+    lr_final: float = 1.5e-4
+    """End of the cosine learning-rate decay."""
+    max_steps: int = 20_000
+    """Step cap."""
+    max_time_s: float | None = None
+    """Wall-clock cap on training (None: none)."""
+    eval_every: int = 500
+    """Steps between validations."""
+    patience: int | None = None
+    """Stop after this many validations without improvement (None: never)."""
+    n_train_rhythms: int = 512
+    """Playable random rhythms (10 s each) cut into training windows."""
+    n_val_rhythms: int = 16
+    """Rhythms for validation windows (their own seed)."""
+    n_test_random: int = 16
+    """Held-out playable random rhythms (fixed seed, apart from training)."""
+    n_test_metric: int = 16
+    """Held-out metric patterns."""
+    rhythm_file: Path | None = None
+    """Real-world performance from a rhythm file (one onset in ms per line) instead of the
+    generated human-like one."""
+    plot_from_s: float = 20.0
+    """Start of the 2 s shown in performance.png."""
+
+
+BUDGETS: dict[str, dict[str, Any]] = {
+    "paper": {},
+    "quick": {"max_steps": 2000, "max_time_s": 110.0, "eval_every": 250},
+}
+
+TEST_SEED = 30_000  # held-out rhythms: never a training or validation seed
+
+
+def config_for(budget: str, **overrides: Any) -> DrumExperimentConfig:
+    """The preset of ``budget`` with ``overrides`` on top."""
+    if budget not in BUDGETS:
+        raise ValueError(f"unknown budget {budget!r}; choose one of {sorted(BUDGETS)}")
+    return dataclasses.replace(DrumExperimentConfig(), **{"budget": budget, **BUDGETS[budget], **overrides})
+
+
+def validate(cfg: DrumExperimentConfig) -> None:
+    if cfg.budget not in BUDGETS:
+        raise ValueError(f"unknown budget {cfg.budget!r}; choose one of {sorted(BUDGETS)}")
+    checks = [
+        (cfg.n_networks >= 2, "--n-networks must be >= 2 (paper: 3)"),
+        (cfg.batch_size >= 1, "--batch-size must be >= 1"),
+        (cfg.lr > 0 and math.isfinite(cfg.lr), "--lr must be a positive number"),
+        (0 <= cfg.lr_final <= cfg.lr, "--lr-final must be in [0, lr]"),
+        (cfg.max_steps >= 1 and cfg.eval_every >= 1, "--max-steps and --eval-every must be >= 1"),
+        (cfg.patience is None or cfg.patience >= 1, "--patience must be >= 1 (or None)"),
+        (len(cfg.hidden) >= 1 and min(cfg.hidden) >= 1, "--hidden needs widths >= 1"),
+        (min(cfg.n_train_rhythms, cfg.n_val_rhythms, cfg.n_test_random + cfg.n_test_metric) >= 1,
+         "--n-train-rhythms, --n-val-rhythms and the test sets need at least one rhythm"),
+        (cfg.critic in ("plain", "wide", "soft", "dense"), "--critic must be plain|wide|soft|dense"),
+    ]
+    for ok, msg in checks:
+        if not ok:
+            raise ValueError(msg)
+    if cfg.rhythm_file is not None:
+        material.read_rhythm_file(cfg.rhythm_file, cfg.task)  # bad files fail before any work
+
+
+class _PerRow(nn.Module):
+    """Several policies played side by side: rows ``[k*R, (k+1)*R)`` go to policy k."""
+
+    def __init__(self, policies: list[nn.Module]) -> None:
+        super().__init__()
+        self.policies = nn.ModuleList(policies)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return torch.cat([p(c) for p, c in zip(self.policies, x.chunk(len(self.policies)), strict=True)])
+
+
+def evaluate(policies: list[Any], sim_set: list[material.Rhythm], performance: material.Rhythm,
+             cfg: DrumExperimentConfig, latency_ms: float) -> tuple[list[dict[str, Any]], task.Playback]:
+    """Rows ``{"sim", "real", "sim_ms_error", ...}`` per policy, and the playback of the
+    performance on the mismatched plant (row k: policy k; for the plot)."""
+    tcfg, k = cfg.task, len(policies)
+    player = _PerRow(policies) if k > 1 else policies[0]
+    dur = sim_set[0].duration_ms
+    grid = material.to_grid(sim_set, dur)
+    sim = task.play(player, grid.repeat(k, 1), tcfg)
+    world = real.RealWorld()
+    perf_grid = material.to_grid([performance], performance.duration_ms).repeat(k, 1)
+    played = task.play(player, perf_grid, tcfg, real.real_plant(tcfg, world))
+    rows = []
+    n = len(sim_set)
+    for i in range(k):
+        produced = [sim.onset_times(i * n + j) for j in range(n)]
+        cos = [task.strict_cosine(r.onsets_ms, p, dur) for r, p in zip(sim_set, produced, strict=True)]
+        errs = [task.timing_error_ms(r.onsets_ms, p) for r, p in zip(sim_set, produced, strict=True)]
+        matched = sum(m for _, m in errs)
+        ms_error = sum(e * m for e, m in errs if m) / matched if matched else float("nan")
+        n_rand = cfg.n_test_random
+        onsets = played.onset_times(i)
+        loud = played.loudness[i][played.loudness[i] > 0].numpy()
+        audio = real.render(onsets, loud, performance.duration_ms, world)
+        detected = real.detect(audio, world, latency_ms)
+        rows.append({
+            "sim": float(np.mean(cos)), "real": task.strict_cosine(performance.onsets_ms, detected,
+                                                                 performance.duration_ms),
+            "sim_ms_error": ms_error,
+            "sim_random": float(np.mean(cos[:n_rand])) if n_rand else None,
+            "sim_metric": float(np.mean(cos[n_rand:])) if len(cos) > n_rand else None,
+            "real_plant_only": task.strict_cosine(performance.onsets_ms, onsets, performance.duration_ms),
+            "real_ms_error": task.timing_error_ms(performance.onsets_ms, detected)[0],
+            "real_onsets_played": int(len(onsets)), "real_onsets_detected": int(len(detected)),
+        })
+    return rows, played
+
+
+def run(cfg: DrumExperimentConfig) -> dict[str, Any]:
+    """Run the experiment and write its files into ``cfg.out``; returns results.json's content."""
+    validate(cfg)
+    created = prepare_out(cfg.out, cfg.overwrite, cfg.resume)
+    write_json(cfg.out / "config.json", cfg)
+    t0 = time.perf_counter()
+    try:
+        results = _run(cfg, t0)
+    except Exception:
+        if created:  # a failed run leaves nothing behind (an interrupted one keeps its checkpoint)
+            shutil.rmtree(cfg.out, ignore_errors=True)
+        raise
+    return results
+
+
+def _run(cfg: DrumExperimentConfig, t0: float) -> dict[str, Any]:
+    tcfg = cfg.task
+    pool = material.training_windows(cfg.n_train_rhythms, tcfg, seed=1000 + cfg.seed)
+    val = material.training_windows(cfg.n_val_rhythms, tcfg, seed=2000 + cfg.seed)
+    critic = task.make_critic(tcfg, cfg.critic, soft_weight=cfg.soft_weight, count_penalty=cfg.count_penalty,
+                              continuation_ms=cfg.continuation_ms)
+    trainer = CollaborativeTrainer(lambda: task.make_network(tcfg, cfg.hidden, cfg.network), critic,
+                                   n_networks=cfg.n_networks, lr=cfg.lr, batch_size=cfg.batch_size,
+                                   seed=cfg.seed,
+                                   backend="loop" if cfg.network == "conv" else "auto", lr_schedule="cosine",
+                                   lr_final=cfg.lr_final, schedule_steps=cfg.max_steps, quiet=cfg.quiet,
+                                   log_dir=cfg.out / "tb")
+    ck = cfg.out / "checkpoints" / "cnt.pt"
+    if cfg.resume and ck.exists():
+        trainer.restore(ck)
+    result = trainer.fit(pool, max_steps=cfg.max_steps, val_inputs=val, eval_every=cfg.eval_every,
+                         patience=cfg.patience, max_time_s=cfg.max_time_s, checkpoint_path=ck,
+                         checkpoint_every=cfg.eval_every * 4)
+    if result.stop_reason == "interrupted":
+        raise KeyboardInterrupt(f"checkpoint saved to {ck}")
+    t_train = time.perf_counter() - t0
+    sim_set = (material.random_rhythms(cfg.n_test_random, tcfg, TEST_SEED)[0]
+               + material.metric_patterns(cfg.n_test_metric, tcfg, TEST_SEED + 1))
+    if cfg.rhythm_file is not None:
+        performance, source = material.read_rhythm_file(cfg.rhythm_file, tcfg), str(cfg.rhythm_file)
+    else:
+        performance, source = real.human_performance(tcfg), "generated (cntrain.tasks.drum_real.HumanModel)"
+    latency = real.detection_latency_ms()
+    nets = [n.eval() for n in result.networks]
+    cnt_rows, cnt_play = evaluate(nets, sim_set, performance, cfg, latency)
+    scripted = StrokeController(tcfg)
+    script_rows, script_play = evaluate([scripted], sim_set, performance, cfg, latency)
+    rows: dict[str, Any] = {f"theta{i + 1}": r for i, r in enumerate(cnt_rows)}
+    rows["scripted"] = script_rows[0]
+    rows["phi"] = {"sim": None, "real": None, "sim_ms_error": None,
+                   "note": "impossible: no labels (no target commands exist to learn from)"}
+    wall = time.perf_counter() - t0
+    h = result.history
+    curves = {f"theta{i + 1}": (h.samples, [v[i] for v in h.val_score]) for i in range(cfg.n_networks)}
+    results: dict[str, Any] = {
+        "experiment": "drum", "budget": cfg.budget, "metric": "strict 10 ms cosine similarity",
+        "unit": "cosine", "rows": rows, "paper": PAPER, "wall_s": wall, "train_wall_s": t_train,
+        "config": cfg, "cntrain_version": __version__, "chosen": f"theta{result.chosen + 1}",
+        "steps": result.steps, "samples_seen": result.samples_seen, "stop_reason": result.stop_reason,
+        "performance": {"source": source, "onsets": int(len(performance.onsets_ms)),
+                        "duration_s": performance.duration_ms / 1000.0},
+        "real_world": dataclasses.asdict(real.RealWorld()), "detector_latency_ms": latency,
+        "sim_set": {"random": cfg.n_test_random, "metric": cfg.n_test_metric, "seed": TEST_SEED},
+        "curves": curves,
+    }
+    plot_curves(cfg.out / "curves.png", curves, "samples seen", f"validation critic score ({cfg.critic})",
+                "Drum: CNT training")
+    plot_performance(cfg.out / "performance.png", performance, cnt_play, result.chosen, script_play,
+                     cfg.plot_from_s, tcfg)
+    atomic_write_text(cfg.out / "table.md", table(results))
+    write_json(cfg.out / "results.json", results)
+    return results

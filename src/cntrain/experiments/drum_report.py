@@ -1,0 +1,103 @@
+"""Table and plots of the drum experiment (paper Section 4.4, Table 6)."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..tasks.drum import Playback
+from ..tasks.drum_material import Rhythm
+from ..tasks.drum_plant import DrumConfig
+
+__all__ = ["PAPER", "table", "plot_performance"]
+
+# Table 6 of the paper: cosine similarity of CNT's strikes (one network).
+PAPER = {"cnt": {"sim": 1.0, "real": 0.86}}
+
+LABELS = {"theta1": "theta_1 (CNT)", "theta2": "theta_2 (CNT)", "theta3": "theta_3 (CNT)",
+          "scripted": "scripted stroke controller (model-based)", "phi": "phi (supervised)"}
+
+
+def _f(x: Any, digits: int = 3) -> str:
+    return "—" if x is None or (isinstance(x, float) and math.isnan(x)) else f"{x:.{digits}f}"
+
+
+def table(results: dict[str, Any]) -> str:
+    """``table.md``: our cosines beside the paper's 1.0 / 0.86."""
+    rows, cfg = results["rows"], results["config"]
+    head = ["method", "sim cosine", "real cosine (stand-in)", "sim timing error (ms)",
+            "sim: random / metric", "real, plant only", "paper sim", "paper real"]
+    lines = ["# Drum strikes (paper Table 6): strict 10 ms cosine similarity", "",
+             "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for key, label in LABELS.items():
+        r = rows.get(key)
+        if r is None:
+            continue
+        if key == "phi":
+            cells = [label, "impossible", "impossible", "—", "no labels: no target commands exist",
+                     "—", "—", "—"]
+        else:
+            cnt = key.startswith("theta")
+            cells = [label, _f(r["sim"]), _f(r["real"]), _f(r["sim_ms_error"], 2),
+                     f"{_f(r['sim_random'])} / {_f(r['sim_metric'])}", _f(r["real_plant_only"]),
+                     _f(PAPER["cnt"]["sim"], 2) if cnt else "—", _f(PAPER["cnt"]["real"], 2) if cnt else "—"]
+        lines.append("| " + " | ".join(cells) + " |")
+    perf = results["performance"]
+    lines += [
+        "",
+        f"- budget `{results['budget']}`: {results['steps']} steps ({results['samples_seen']} windows), "
+        f"stop: {results['stop_reason']}, training {results['train_wall_s']:.0f} s, total "
+        f"{results['wall_s']:.0f} s; network `{cfg.network}` {list(cfg.hidden)}, critic `{cfg.critic}`; "
+        f"inference network (paper: one at random): {results['chosen']}.",
+        f"- sim: {results['sim_set']['random']} held-out playable random rhythms + "
+        f"{results['sim_set']['metric']} metric patterns, 10 s each, nominal plant; mean per-rhythm cosine.",
+        f"- real (our stand-in): {perf['onsets']} onsets over {perf['duration_s']:.0f} s ({perf['source']}), "
+        "mismatched plant (tau x1.15, restitution x0.85, command limit x0.9, 2 ms delay), audio at "
+        "44.1 kHz, librosa onset detection (latency "
+        f"{results['detector_latency_ms']:.2f} ms calibrated on a click track). 'plant only' scores the "
+        "plant's onsets before audio.",
+        "- Everything about the plant and the stand-in is our choice; the paper does not describe them.",
+    ]
+    return "\n".join(lines) + "\n"
+
+
+def plot_performance(path: Path, performance: Rhythm, cnt: Playback, chosen: int, scripted: Playback,
+                     start_s: float, cfg: DrumConfig) -> None:
+    """Piano roll of 2 s of the performance (target bins; onsets of the chosen network and
+    of the scripted controller, on the mismatched plant) and the stick angle under it."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    t0 = start_s * 1000.0
+    t1 = t0 + 2000.0
+    fig, (ax, bx) = plt.subplots(2, 1, figsize=(9, 5), dpi=120, sharex=True,
+                                 gridspec_kw={"height_ratios": [1, 1.4]})
+    targets = performance.onsets_ms[(performance.onsets_ms >= t0) & (performance.onsets_ms < t1)]
+    for tau in targets:
+        start = math.floor(tau / cfg.bin_ms) * cfg.bin_ms
+        ax.axvspan(start, start + cfg.bin_ms, ymin=0.68, ymax=0.98, color="0.75")
+    lanes = [("target bins", targets, 2.5), (f"theta_{chosen + 1} (CNT)", cnt.onset_times(chosen), 1.5),
+             ("scripted", scripted.onset_times(0), 0.5)]
+    for _, times, y in lanes[1:]:
+        sel = times[(times >= t0) & (times < t1)]
+        ax.vlines(sel, y - 0.4, y + 0.4, lw=1.5)
+    ax.set_yticks([y for _, _, y in lanes], [name for name, _, _ in lanes])
+    ax.set_ylim(0, 3.2)
+    ax.set_title("Performance (mismatched plant): target bins vs produced onsets")
+    t = np.arange(int(t0), int(t1))
+    bx.plot(t, cnt.phi[chosen, int(t0):int(t1)].numpy(), label=f"theta_{chosen + 1} (CNT)", lw=1.2)
+    bx.plot(t, scripted.phi[0, int(t0):int(t1)].numpy(), label="scripted", lw=1.0, alpha=0.7)
+    bx.set_ylabel("stick angle phi (rad)")
+    bx.set_xlabel("time (ms)")
+    bx.legend(loc="upper right")
+    bx.grid(alpha=0.3)
+    fig.tight_layout()
+    tmp = path.with_name(f".{path.stem}.tmp.png")
+    fig.savefig(tmp)
+    plt.close(fig)
+    tmp.replace(path)

@@ -1,0 +1,209 @@
+"""Scores, inputs and playback of the drum task."""
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from cntrain.tasks import drum
+from cntrain.tasks.drum_material import (
+    RhythmFileError,
+    metric_patterns,
+    random_rhythms,
+    read_rhythm_file,
+    to_grid,
+    training_windows,
+)
+from cntrain.tasks.drum_plant import DrumConfig, StickState
+
+CFG = DrumConfig()
+
+# -- the strict evaluation metric (paper: 10 ms bins) -------------------------------------
+
+
+def test_strict_empty_and_one_empty() -> None:
+    assert drum.strict_cosine([], [], 1000) == 1.0
+    assert drum.strict_cosine([15.0], [], 1000) == 0.0
+    assert drum.strict_cosine([], [15.0], 1000) == 0.0
+
+
+def test_strict_exact_hit_and_one_ms_outside_the_bin() -> None:
+    assert drum.strict_cosine([15.0], [15.0], 1000) == 1.0
+    assert drum.strict_cosine([15.0], [10.0], 1000) == 1.0  # first ms of the bin [10, 20)
+    assert drum.strict_cosine([15.0], [19.0], 1000) == 1.0  # last ms
+    assert drum.strict_cosine([15.0], [20.0], 1000) == 0.0  # 1 ms outside: wrong, however close
+    assert drum.strict_cosine([15.0], [9.0], 1000) == 0.0
+
+
+def test_strict_counts_produced_onsets() -> None:
+    assert drum.strict_cosine([15.0, 45.0], [15.0], 1000) == pytest.approx(1 / math.sqrt(2))
+    # two strikes in one target bin: counts (2, 1) against (1, 1)
+    assert drum.strict_cosine([15.0, 45.0], [12.0, 17.0, 45.0], 1000) == pytest.approx(3 / math.sqrt(10))
+
+
+def test_timing_error_matches_nearest_within_tolerance() -> None:
+    assert drum.timing_error_ms([100.0, 200.0], [103.0, 199.0]) == (2.0, 2)
+    err, n = drum.timing_error_ms([100.0], [120.0])
+    assert n == 0 and math.isnan(err)
+    assert drum.timing_error_ms([100.0, 104.0], [101.0]) == (1.0, 1)  # each produced onset used once
+
+
+# -- training critic ---------------------------------------------------------------------
+
+def _window(bins: list[int], phi: float = 1.0) -> torch.Tensor:
+    b = torch.zeros(30)
+    b[bins] = 1.0
+    state = StickState(torch.tensor([phi]), torch.zeros(1), torch.zeros(1, 0))
+    return drum.window_inputs(state, b[None], CFG)
+
+
+def test_train_cosine_empty_conventions() -> None:
+    none, one = torch.zeros(1, 20), torch.zeros(1, 20)
+    one[0, 3] = 1
+    silent, strike = torch.zeros(1, 200), torch.zeros(1, 200)
+    strike[0, 35] = 1
+    assert drum.train_cosine(none, silent, CFG, 3.0).item() == 1.0
+    assert drum.train_cosine(one, silent, CFG, 3.0).item() == 0.0
+    assert drum.train_cosine(none, strike, CFG, 3.0).item() == 0.0
+    assert drum.train_cosine(one, strike, CFG, 3.0).item() > 0.95  # 0.5 ms from the bin centre 34.5
+
+
+def test_plain_critic_scores_a_strike_on_time() -> None:
+    # full-speed down stroke from rest at the top sounds at t = 50 ms (bin 5), then lift
+    y = torch.cat([torch.full((1, 1, 10), -30.0), torch.full((1, 1, 30), 30.0)], -1)
+    on_time = drum.make_critic(CFG, "plain")(_window([5]), y).item()
+    late_bin = drum.make_critic(CFG, "plain")(_window([6]), y).item()
+    assert on_time > 0.5 and late_bin < 0.01  # the bumps sit at the bin centre, 54.5 ms
+
+
+def test_plain_critic_ties_silent_networks_and_dense_ranks_them() -> None:
+    x = _window([8], phi=0.3)
+    still = torch.zeros(40)
+    creep = torch.full((40,), -2.0)  # drifts down slowly: silent contact, but closer to a strike
+    y = torch.stack([still, creep])[:, None]  # [N=2, B=1, 40]
+    plain = drum.make_critic(CFG, "plain")(x, y)
+    assert plain[0].item() == plain[1].item() == 0.0
+    dense = drum.make_critic(CFG, "dense")(x, y)
+    assert dense[1].item() > dense[0].item()
+
+
+def test_dense_critic_floor_keeps_a_real_strike_above_a_faint_one() -> None:
+    x = _window([5])
+    y = torch.stack([torch.full((40,), -30.0), torch.full((40,), -12.0)])[:, None]
+    y[:, :, 10:] = 30.0
+    soft = drum.make_critic(CFG, "soft")(x, y)
+    assert soft[0].item() > soft[1].item()
+
+
+def test_unknown_critic_kind() -> None:
+    with pytest.raises(ValueError, match="plain"):
+        drum.make_critic(CFG, "nope")  # type: ignore[arg-type]
+
+
+# -- inputs and playback -----------------------------------------------------------------
+
+def test_window_inputs_layout() -> None:
+    x = _window([0, 19, 29], phi=0.5)
+    assert x.shape == (1, 32)
+    assert x[0, 0].item() == 0.5 and x[0, 1].item() == 0.0
+    assert x[0, 2].item() == 1 and x[0, 21].item() == 1 and x[0, 31].item() == 1 and x[0, 2:].sum() == 3
+
+
+def test_play_queries_every_window_with_state_and_lookahead() -> None:
+    seen: list[torch.Tensor] = []
+
+    def policy(x: torch.Tensor) -> torch.Tensor:
+        seen.append(x.clone())
+        return torch.full((x.shape[0], 40), -30.0 if len(seen) == 1 else 0.0)
+
+    targets = torch.zeros(1, 600)
+    targets[0, 250] = 1  # bin 25 = bin 5 of window 2, inside window 1's look-ahead
+    pb = drum.play(policy, targets, CFG, start_phi=1.0)
+    assert len(seen) == 3 and pb.phi.shape == (1, 600)
+    assert seen[0][0, 2 + 25].item() == 1  # look-ahead of window 1
+    assert seen[1][0, 2 + 5].item() == 1
+    assert seen[1][0, 0].item() == pytest.approx(pb.phi[0, 199].item())  # the state carried over
+    assert pb.onset_times(0)[0] == 50.0
+    with pytest.raises(ValueError, match="multiple"):
+        drum.play(policy, torch.zeros(1, 250), CFG)
+
+
+def test_empty_performance_is_scored_without_crash() -> None:
+    silent = drum.play(lambda x: torch.zeros(x.shape[0], 40), torch.zeros(1, 400), CFG, start_phi=0.5)
+    assert drum.strict_cosine([], silent.onset_times(0), 400) == 1.0
+
+
+def test_network_maps_32_inputs_to_bounded_commands() -> None:
+    torch.manual_seed(0)
+    y = drum.make_network(CFG, (16,))(torch.randn(5, 32) * 100)
+    assert y.shape == (5, 40) and y.abs().max() <= 30.0
+
+
+# -- test material -----------------------------------------------------------------------
+
+def test_random_rhythms_are_seeded_playable_and_spaced() -> None:
+    a, _, _ = random_rhythms(4, CFG, seed=3)
+    b, _, _ = random_rhythms(4, CFG, seed=3)
+    c, _, _ = random_rhythms(4, CFG, seed=4)
+    assert all(np.array_equal(x.onsets_ms, y.onsets_ms) for x, y in zip(a, b, strict=True))
+    assert not np.array_equal(a[0].onsets_ms, c[0].onsets_ms)
+    for r in a:
+        assert len(r.onsets_ms) > 10 and np.diff(r.onsets_ms).min() >= CFG.min_ioi_ms
+
+
+def test_training_windows_hold_states_and_bins() -> None:
+    x = training_windows(2, CFG, seed=5)
+    assert x.shape == (2 * 50, 32)
+    assert (x[:, 0] >= 0).all() and (x[:, 0] <= 1).all() and x[:, 2:].sum() > 0
+
+
+def test_metric_patterns_are_regular_with_rests() -> None:
+    for r in metric_patterns(5, CFG, seed=0):
+        gaps = np.diff(r.onsets_ms)
+        assert gaps.min() >= CFG.min_ioi_ms - 1 and len(r.onsets_ms) > 5
+
+
+def test_to_grid() -> None:
+    from cntrain.tasks.drum_material import Rhythm
+
+    g = to_grid([Rhythm(np.array([0.0, 12.7, 399.9]), 400)], 400)
+    assert g.shape == (1, 400) and g[0].nonzero().flatten().tolist() == [0, 12, 399]
+
+
+# -- rhythm files ------------------------------------------------------------------------
+
+def test_read_rhythm_file(tmp_path: Path) -> None:
+    p = tmp_path / "r.txt"
+    p.write_text("# onsets in ms\n100\n\n250.5  # snare\n250.5\n900\n")
+    r = read_rhythm_file(p)
+    assert r.onsets_ms.tolist() == [100.0, 250.5, 250.5, 900.0] and r.duration_ms == 2000
+
+
+@pytest.mark.parametrize("text, msg", [
+    ("100\n90\n", "line 2: onset 90 ms comes before the previous onset 100 ms"),
+    ("100\n-5\n", "line 2: onset time -5 ms is negative"),
+    ("# header\n100\nabc\n", "line 3: cannot read 'abc'"),
+    ("1e400\n", "line 1"),
+])
+def test_bad_rhythm_files_name_the_line(tmp_path: Path, text: str, msg: str) -> None:
+    p = tmp_path / "bad.txt"
+    p.write_text(text)
+    with pytest.raises(RhythmFileError, match=msg):
+        read_rhythm_file(p)
+
+
+def test_binary_rhythm_file(tmp_path: Path) -> None:
+    p = tmp_path / "r.mid"
+    p.write_bytes(b"MThd\x00\x00\x00\x06\xff\xfe")
+    with pytest.raises(RhythmFileError, match="not a text file"):
+        read_rhythm_file(p)
+
+
+def test_empty_rhythm_file(tmp_path: Path) -> None:
+    p = tmp_path / "empty.txt"
+    p.write_text("# nothing\n")
+    r = read_rhythm_file(p)
+    assert len(r.onsets_ms) == 0 and r.duration_ms == 1000
+    assert drum.strict_cosine(r.onsets_ms, [], r.duration_ms) == 1.0
