@@ -55,8 +55,9 @@ def _nominal(cfg: DrumConfig) -> PlantParams:
 
 @functools.lru_cache(maxsize=4)
 def impact_table(cfg: DrumConfig, settings: StrokeSettings) -> Tensor:
-    """``[phi_points, omega_points, len(speeds)]``: ms to the first contact under the nominal
-    plant with the command ``-U`` held from each grid state (``inf`` if none within the horizon)."""
+    """``[phi_points, omega_points, len(speeds)]``: time (ms) of the first contact under the
+    nominal plant with the command ``-U`` held from each grid state at time 0 (the plant step
+    it happens in; ``inf`` if none within the horizon)."""
     phi = torch.linspace(0.0, cfg.phi_max, settings.phi_points)
     omega = torch.linspace(-cfg.command_scale, cfg.command_scale, settings.omega_points)
     u = -torch.tensor(settings.speeds)
@@ -64,7 +65,7 @@ def impact_table(cfg: DrumConfig, settings: StrokeSettings) -> Tensor:
     state = StickState(grid[:, 0], grid[:, 1], torch.zeros(len(grid), 0))
     trace = simulate(state, grid[:, 2:3].expand(-1, settings.horizon_ms), cfg, _nominal(cfg))
     contact = trace.phi == 0
-    first = torch.where(contact.any(-1), contact.float().argmax(-1).float() + 1.0, float("inf"))
+    first = torch.where(contact.any(-1), contact.float().argmax(-1).float(), float("inf"))
     return first.view(settings.phi_points, settings.omega_points, len(settings.speeds))
 
 

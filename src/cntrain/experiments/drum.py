@@ -91,12 +91,20 @@ class DrumExperimentConfig:
     """Stop after this many validations without improvement (None: never)."""
     n_train_rhythms: int = 512
     """Playable random rhythms (10 s each) cut into training windows."""
+    replay_rounds: int = 2
+    """Training runs in replay_rounds + 1 equal stages; after each but the last, the networks
+    play n_replay_rhythms new training rhythms and the windows they met (their own stick
+    states, the rhythm's targets) join the training windows (0: generated states only)."""
+    n_replay_rhythms: int = 64
+    """Rhythms played per replay round."""
     n_val_rhythms: int = 16
     """Rhythms for validation windows (their own seed)."""
     n_test_random: int = 16
     """Held-out playable random rhythms (fixed seed, apart from training)."""
     n_test_metric: int = 16
     """Held-out metric patterns."""
+    test_duration_ms: int = 10_000
+    """Length of each held-out rhythm."""
     rhythm_file: Path | None = None
     """Real-world performance from a rhythm file (one onset in ms per line) instead of the
     generated human-like one."""
@@ -106,7 +114,7 @@ class DrumExperimentConfig:
 
 BUDGETS: dict[str, dict[str, Any]] = {
     "paper": {},
-    "quick": {"max_steps": 2000, "max_time_s": 110.0, "eval_every": 250},
+    "quick": {"max_steps": 1500, "eval_every": 250},
 }
 
 TEST_SEED = 30_000  # held-out rhythms: never a training or validation seed
@@ -133,6 +141,10 @@ def validate(cfg: DrumExperimentConfig) -> None:
         (min(cfg.n_train_rhythms, cfg.n_val_rhythms, cfg.n_test_random + cfg.n_test_metric) >= 1,
          "--n-train-rhythms, --n-val-rhythms and the test sets need at least one rhythm"),
         (cfg.critic in ("plain", "wide", "soft", "dense"), "--critic must be plain|wide|soft|dense"),
+        (cfg.replay_rounds >= 0 and cfg.n_replay_rhythms >= 1, "--replay-rounds must be >= 0, "
+         "--n-replay-rhythms >= 1"),
+        (cfg.test_duration_ms >= 1000 and cfg.test_duration_ms % cfg.task.window_ms == 0,
+         "--test-duration-ms must be >= 1000 and a multiple of the 200 ms window"),
     ]
     for ok, msg in checks:
         if not ok:
@@ -150,6 +162,16 @@ class _PerRow(nn.Module):
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         return torch.cat([p(c) for p, c in zip(self.policies, x.chunk(len(self.policies)), strict=True)])
+
+
+def replay_windows(trainer: CollaborativeTrainer, cfg: DrumExperimentConfig, stage: int) -> torch.Tensor:
+    """The windows the current networks meet on ``n_replay_rhythms`` new training rhythms:
+    ``[N * rhythms * windows, 32]`` (their own states at each window start)."""
+    tcfg = cfg.task
+    rhythms = material.random_rhythms(cfg.n_replay_rhythms, tcfg, seed=5000 + 100 * cfg.seed + stage)[0]
+    nets = trainer.ensemble.networks()
+    grid = material.to_grid(rhythms, rhythms[0].duration_ms).repeat(len(nets), 1)
+    return task.play(_PerRow(nets), grid, tcfg).inputs.flatten(0, 1)
 
 
 def evaluate(policies: list[Any], sim_set: list[material.Rhythm], performance: material.Rhythm,
@@ -220,14 +242,24 @@ def _run(cfg: DrumExperimentConfig, t0: float) -> dict[str, Any]:
     ck = cfg.out / "checkpoints" / "cnt.pt"
     if cfg.resume and ck.exists():
         trainer.restore(ck)
-    result = trainer.fit(pool, max_steps=cfg.max_steps, val_inputs=val, eval_every=cfg.eval_every,
-                         patience=cfg.patience, max_time_s=cfg.max_time_s, checkpoint_path=ck,
-                         checkpoint_every=cfg.eval_every * 4)
-    if result.stop_reason == "interrupted":
-        raise KeyboardInterrupt(f"checkpoint saved to {ck}")
+    stages = cfg.replay_rounds + 1
+    for stage in range(stages):
+        last = stage == stages - 1
+        budget = None if cfg.max_time_s is None else max(1.0, cfg.max_time_s * (stage + 1) / stages
+                                                           - (time.perf_counter() - t0))
+        steps = cfg.max_steps if last else cfg.max_steps * (stage + 1) // stages
+        result = trainer.fit(pool, max_steps=max(1, steps), val_inputs=val, eval_every=cfg.eval_every,
+                             patience=cfg.patience, max_time_s=budget, checkpoint_path=ck,
+                             checkpoint_every=cfg.eval_every * 4)
+        if result.stop_reason == "interrupted":
+            raise KeyboardInterrupt(f"checkpoint saved to {ck}")
+        if last or result.stop_reason == "patience":
+            break
+        pool = torch.cat([pool, replay_windows(trainer, cfg, stage)])
     t_train = time.perf_counter() - t0
-    sim_set = (material.random_rhythms(cfg.n_test_random, tcfg, TEST_SEED)[0]
-               + material.metric_patterns(cfg.n_test_metric, tcfg, TEST_SEED + 1))
+    strokes = material.StrokeModel(duration_ms=cfg.test_duration_ms)
+    sim_set = (material.random_rhythms(cfg.n_test_random, tcfg, TEST_SEED, strokes)[0]
+               + material.metric_patterns(cfg.n_test_metric, tcfg, TEST_SEED + 1, cfg.test_duration_ms))
     if cfg.rhythm_file is not None:
         performance, source = material.read_rhythm_file(cfg.rhythm_file, tcfg), str(cfg.rhythm_file)
     else:

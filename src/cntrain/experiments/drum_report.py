@@ -53,7 +53,8 @@ def table(results: dict[str, Any]) -> str:
         f"{results['wall_s']:.0f} s; network `{cfg.network}` {list(cfg.hidden)}, critic `{cfg.critic}`; "
         f"inference network (paper: one at random): {results['chosen']}.",
         f"- sim: {results['sim_set']['random']} held-out playable random rhythms + "
-        f"{results['sim_set']['metric']} metric patterns, 10 s each, nominal plant; mean per-rhythm cosine.",
+        f"{results['sim_set']['metric']} metric patterns, {cfg.test_duration_ms / 1000:g} s each, nominal "
+        "plant; mean per-rhythm cosine.",
         f"- real (our stand-in): {perf['onsets']} onsets over {perf['duration_s']:.0f} s ({perf['source']}), "
         "mismatched plant (tau x1.15, restitution x0.85, command limit x0.9, 2 ms delay), audio at "
         "44.1 kHz, librosa onset detection (latency "

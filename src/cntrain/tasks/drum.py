@@ -151,7 +151,7 @@ def strict_cosine(target_ms: Sequence[float] | np.ndarray, produced_ms: Sequence
         return 1.0
     if nt == 0 or np_ == 0:
         return 0.0
-    return float(t @ p / (nt * np_))
+    return min(1.0, float(t @ p / (nt * np_)))
 
 
 def timing_error_ms(target_ms: Sequence[float] | np.ndarray, produced_ms: Sequence[float] | np.ndarray,
@@ -176,10 +176,11 @@ def timing_error_ms(target_ms: Sequence[float] | np.ndarray, produced_ms: Sequen
 
 
 class Playback:
-    """Result of :func:`play`: ``loudness, phi: [R, T]`` per ms (onsets where loudness > 0)."""
+    """Result of :func:`play`: ``loudness, phi: [R, T]`` per ms (onsets where loudness > 0)
+    and the policy's inputs ``inputs: [R, windows, 32]``."""
 
-    def __init__(self, loudness: Tensor, phi: Tensor) -> None:
-        self.loudness, self.phi = loudness, phi
+    def __init__(self, loudness: Tensor, phi: Tensor, inputs: Tensor) -> None:
+        self.loudness, self.phi, self.inputs = loudness, phi, inputs
 
     def onset_times(self, r: int) -> np.ndarray:
         """Onset times (ms) of performance ``r``."""
@@ -200,16 +201,17 @@ def play(policy: Policy, targets: Tensor, cfg: DrumConfig, params: PlantParams |
     pad = torch.zeros(r, cfg.lookahead_ms, dtype=targets.dtype)
     bins = torch.cat([targets, pad], -1).view(r, -1, cfg.bin_ms).amax(-1).float()  # [R, bins]
     state = StickState.rest(r, start_phi, p.delay_ms)
-    louds, phis = [], []
+    louds, phis, inputs = [], [], []
     span = cfg.n_bins + cfg.n_lookahead_bins
     for w in range(t_len // cfg.window_ms):
         x = window_inputs(state, bins[:, w * cfg.n_bins : w * cfg.n_bins + span], cfg)
+        inputs.append(x)
         u = policy(x)
         trace = simulate(state, commands_to_ms(u, cfg), cfg, p)
         louds.append(trace.loudness)
         phis.append(trace.phi)
         state = trace.state
-    return Playback(torch.cat(louds, -1), torch.cat(phis, -1))
+    return Playback(torch.cat(louds, -1), torch.cat(phis, -1), torch.stack(inputs, 1))
 
 
 class ConvPolicy(nn.Module):

@@ -18,6 +18,7 @@ registries we can reach, so all three parts are **our** stand-ins:
 from __future__ import annotations
 
 import dataclasses
+import warnings
 from dataclasses import dataclass
 
 import numpy as np
@@ -146,8 +147,10 @@ def render(onsets_ms: np.ndarray, loudness: np.ndarray, duration_ms: float, worl
 def _raw_detect(audio: np.ndarray, world: RealWorld) -> np.ndarray:
     import librosa
 
-    envelope = librosa.onset.onset_strength(y=audio, sr=world.sample_rate, hop_length=world.hop_length,
-                                            n_fft=world.n_fft)
+    with warnings.catch_warnings():  # a short FFT leaves some of the 128 mel bands empty: harmless here
+        warnings.filterwarnings("ignore", message="Empty filters detected")
+        envelope = librosa.onset.onset_strength(y=audio, sr=world.sample_rate, hop_length=world.hop_length,
+                                                n_fft=world.n_fft)
     frames = librosa.onset.onset_detect(onset_envelope=envelope, sr=world.sample_rate,
                                         hop_length=world.hop_length, units="time", backtrack=False)
     return np.asarray(frames, dtype=np.float64) * 1000.0

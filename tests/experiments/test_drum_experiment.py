@@ -1,0 +1,69 @@
+import json
+from pathlib import Path
+
+import pytest
+
+from cntrain.experiments import drum as exp
+
+RHYTHM = "# a short performance\n300\n700\n1100\n1500\n1900\n2300\n"
+
+
+def _tiny(tmp_path: Path, **kw: object) -> exp.DrumExperimentConfig:
+    f = tmp_path / "perf.txt"
+    f.write_text(RHYTHM)
+    base = dict(out=tmp_path / "run", hidden=(8,), max_steps=12, eval_every=4, n_train_rhythms=4, n_val_rhythms=1,
+                n_test_random=1, n_test_metric=1, test_duration_ms=2000, replay_rounds=1, n_replay_rhythms=1,
+                rhythm_file=f, plot_from_s=0.0, quiet=True, batch_size=32)
+    return exp.config_for("quick", **{**base, **kw})
+
+
+def test_writes_results_layout(tmp_path: Path) -> None:
+    results = exp.run(_tiny(tmp_path))
+    out = tmp_path / "run"
+    for name in ("results.json", "table.md", "performance.png", "curves.png", "config.json"):
+        assert (out / name).is_file(), name
+    doc = json.loads((out / "results.json").read_text())
+    assert doc["experiment"] == "drum" and doc["budget"] == "quick" and doc["steps"] == 12
+    assert {"theta1", "theta2", "theta3", "scripted", "phi"} <= set(doc["rows"])
+    for key in ("theta1", "theta2", "theta3", "scripted"):
+        row = doc["rows"][key]
+        assert 0.0 <= row["sim"] <= 1.0 and 0.0 <= row["real"] <= 1.0
+        assert row["sim_ms_error"] is None or row["sim_ms_error"] >= 0  # NaN (nothing matched) -> null
+    assert doc["rows"]["scripted"]["sim"] > 0.99  # the model-based controller, on its own model
+    assert "impossible" in doc["rows"]["phi"]["note"]
+    assert doc["performance"]["onsets"] == 6 and doc["paper"]["cnt"] == {"sim": 1.0, "real": 0.86}
+    table = (out / "table.md").read_text()
+    assert "0.86" in table and "theta_3" in table and "impossible" in table
+    assert results["rows"]["theta1"]["sim"] == doc["rows"]["theta1"]["sim"]
+    assert (out / "checkpoints" / "cnt.pt").is_file()
+
+
+@pytest.mark.parametrize("text, msg", [("100\n50\n", "line 2"), ("-1\n", "line 1: onset time -1"),
+                                       ("x y\n", "line 1: cannot read 'x'")])
+def test_bad_rhythm_file_fails_before_any_work(tmp_path: Path, text: str, msg: str) -> None:
+    cfg = _tiny(tmp_path)
+    assert cfg.rhythm_file is not None
+    cfg.rhythm_file.write_text(text)
+    with pytest.raises(ValueError, match=msg):
+        exp.run(cfg)
+    assert not (tmp_path / "run").exists()
+
+
+@pytest.mark.parametrize("bad", [{"n_networks": 1}, {"lr": 0.0}, {"test_duration_ms": 1100},
+                                 {"replay_rounds": -1}, {"critic": "nope"}])
+def test_bad_config_fails_before_any_work(tmp_path: Path, bad: dict) -> None:
+    with pytest.raises(ValueError):
+        exp.run(_tiny(tmp_path, **bad))
+    assert not (tmp_path / "run").exists()
+
+
+def test_unknown_budget() -> None:
+    with pytest.raises(ValueError, match="unknown budget"):
+        exp.config_for("huge")
+
+
+@pytest.mark.slow
+def test_quick_budget_reaches_the_sim_goal(tmp_path: Path) -> None:
+    """The issue's quick-budget goal (sim cosine >= 0.8) on the real preset (a few minutes)."""
+    results = exp.run(exp.config_for("quick", out=tmp_path / "run", quiet=True))
+    assert results["rows"][results["chosen"]]["sim"] >= 0.8
