@@ -81,7 +81,7 @@ class DrumExperimentConfig:
     """Adam learning rate, shared by all networks."""
     lr_final: float = 1.5e-4
     """End of the cosine learning-rate decay."""
-    max_steps: int = 20_000
+    max_steps: int = 8000
     """Step cap."""
     max_time_s: float | None = None
     """Wall-clock cap on training (None: none)."""
@@ -91,7 +91,7 @@ class DrumExperimentConfig:
     """Stop after this many validations without improvement (None: never)."""
     n_train_rhythms: int = 512
     """Playable random rhythms (10 s each) cut into training windows."""
-    replay_rounds: int = 2
+    replay_rounds: int = 3
     """Training runs in replay_rounds + 1 equal stages; after each but the last, the networks
     play n_replay_rhythms new training rhythms and the windows they met (their own stick
     states, the rhythm's targets) join the training windows (0: generated states only)."""
@@ -114,7 +114,7 @@ class DrumExperimentConfig:
 
 BUDGETS: dict[str, dict[str, Any]] = {
     "paper": {},
-    "quick": {"max_steps": 1500, "eval_every": 250},
+    "quick": {"max_steps": 1500, "eval_every": 250, "replay_rounds": 2},
 }
 
 TEST_SEED = 30_000  # held-out rhythms: never a training or validation seed
