@@ -56,9 +56,10 @@ def test_bench_bad_widths(capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["bench", "step", "--widths", "a,b"]) == 2
 
 
-DRUM_TINY = ["--hidden", "8", "--max-steps", "4", "--eval-every", "2", "--n-train-rhythms", "2", "--n-val-rhythms",
-             "1", "--n-test-random", "1", "--n-test-metric", "1", "--test-duration-ms", "1000", "--replay-rounds",
-             "0", "--batch-size", "16", "--plot-from-s", "0", "--quiet"]
+DRUM_TINY = ["--hidden", "8", "--max-steps", "4", "--eval-every", "2", "--n-train-rhythms", "2",
+             "--n-val-rhythms", "1", "--n-test-random", "1", "--n-test-metric", "1",
+             "--test-duration-ms", "1000", "--replay-rounds", "0", "--batch-size", "16",
+             "--plot-from-s", "0", "--quiet"]
 
 
 def test_reproduce_drum(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
@@ -73,8 +74,8 @@ def test_reproduce_drum(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> N
 def test_reproduce_drum_bad_rhythm_file_exits_2_naming_the_line(tmp_path: Path,
                                                                 capsys: pytest.CaptureFixture[str]) -> None:
     (tmp_path / "perf.txt").write_text("250\n600\n550\n")
-    code = main(["reproduce", "drum", "--out", str(tmp_path / "r"), "--rhythm-file", str(tmp_path / "perf.txt"),
-                 *DRUM_TINY])
+    code = main(["reproduce", "drum", "--out", str(tmp_path / "r"), "--rhythm-file",
+                 str(tmp_path / "perf.txt"), *DRUM_TINY])
     err = capsys.readouterr().err
     assert code == 2 and "line 3: onset 550 ms comes before the previous onset 600 ms" in err
     assert not (tmp_path / "r").exists()

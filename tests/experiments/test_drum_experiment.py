@@ -11,9 +11,9 @@ RHYTHM = "# a short performance\n300\n700\n1100\n1500\n1900\n2300\n"
 def _tiny(tmp_path: Path, **kw: object) -> exp.DrumExperimentConfig:
     f = tmp_path / "perf.txt"
     f.write_text(RHYTHM)
-    base = dict(out=tmp_path / "run", hidden=(8,), max_steps=12, eval_every=4, n_train_rhythms=4, n_val_rhythms=1,
-                n_test_random=1, n_test_metric=1, test_duration_ms=2000, replay_rounds=1, n_replay_rhythms=1,
-                rhythm_file=f, plot_from_s=0.0, quiet=True, batch_size=32)
+    base = dict(out=tmp_path / "run", hidden=(8,), max_steps=12, eval_every=4, n_train_rhythms=4,
+                n_val_rhythms=1, n_test_random=1, n_test_metric=1, test_duration_ms=2000, replay_rounds=1,
+                n_replay_rhythms=1, rhythm_file=f, plot_from_s=0.0, quiet=True, batch_size=32)
     return exp.config_for("quick", **{**base, **kw})
 
 

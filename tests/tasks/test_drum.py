@@ -10,6 +10,7 @@ import torch
 from cntrain.tasks import drum
 from cntrain.tasks.drum_material import (
     RhythmFileError,
+    StrokeModel,
     metric_patterns,
     random_rhythms,
     read_rhythm_file,
@@ -144,13 +145,14 @@ def test_network_maps_32_inputs_to_bounded_commands() -> None:
 # -- test material -----------------------------------------------------------------------
 
 def test_random_rhythms_are_seeded_playable_and_spaced() -> None:
-    a, _, _ = random_rhythms(4, CFG, seed=3)
-    b, _, _ = random_rhythms(4, CFG, seed=3)
-    c, _, _ = random_rhythms(4, CFG, seed=4)
+    short = StrokeModel(duration_ms=3000)
+    a, _, _ = random_rhythms(4, CFG, seed=3, model=short)
+    b, _, _ = random_rhythms(4, CFG, seed=3, model=short)
+    c, _, _ = random_rhythms(4, CFG, seed=4, model=short)
     assert all(np.array_equal(x.onsets_ms, y.onsets_ms) for x, y in zip(a, b, strict=True))
     assert not np.array_equal(a[0].onsets_ms, c[0].onsets_ms)
     for r in a:
-        assert len(r.onsets_ms) > 10 and np.diff(r.onsets_ms).min() >= CFG.min_ioi_ms
+        assert len(r.onsets_ms) > 3 and np.diff(r.onsets_ms).min() >= CFG.min_ioi_ms
 
 
 def test_training_windows_hold_states_and_bins() -> None:

@@ -74,8 +74,8 @@ def plot_performance(path: Path, performance: Rhythm, cnt: Playback, chosen: int
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    t0 = start_s * 1000.0
-    t1 = t0 + 2000.0
+    t1 = min(start_s * 1000.0 + 2000.0, float(performance.duration_ms))
+    t0 = max(0.0, t1 - 2000.0)
     fig, (ax, bx) = plt.subplots(2, 1, figsize=(9, 5), dpi=120, sharex=True,
                                  gridspec_kw={"height_ratios": [1, 1.4]})
     targets = performance.onsets_ms[(performance.onsets_ms >= t0) & (performance.onsets_ms < t1)]
