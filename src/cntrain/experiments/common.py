@@ -21,11 +21,50 @@ import shutil
 import statistics
 from collections.abc import Mapping, Sequence
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal, TypeVar
 
 from ..core.checkpoint import atomic_write_text
 
-__all__ = ["prepare_out", "to_jsonable", "write_json", "aggregate_seeds", "markdown_table", "plot_curves"]
+__all__ = ["RunOptions", "preset", "require", "prepare_out", "to_jsonable", "write_json", "aggregate_seeds",
+           "markdown_table", "plot_curves"]
+
+Budget = Literal["quick", "paper"]
+C = TypeVar("C")
+
+
+@dataclasses.dataclass
+class RunOptions:
+    """Fields every experiment config starts with (tyro turns each into a flag)."""
+
+    budget: Budget = "paper"
+    """quick (a few minutes on 2 CPU cores) or paper (the full run)."""
+    out: Path = Path("runs/experiment")
+    """Output folder for results.json, table.md, plots, config.json."""
+    seed: int = 0
+    """Seed of the run (the first seed, where there are several)."""
+    overwrite: bool = False
+    """Replace an existing output folder."""
+    resume: bool = False
+    """Continue an interrupted run in the same output folder from its checkpoints."""
+    quiet: bool = False
+    """No progress bars."""
+
+
+def preset(default: C, budgets: Mapping[str, Mapping[str, Any]], budget: str,
+           overrides: Mapping[str, Any]) -> C:
+    """``default`` with the fields of preset ``budget`` and then ``overrides`` replaced."""
+    if budget not in budgets:
+        raise ValueError(f"unknown budget {budget!r}; choose one of {sorted(budgets)}")
+    return dataclasses.replace(default, **{"budget": budget, **budgets[budget], **overrides})  # type: ignore[type-var]
+
+
+def require(budget: str, budgets: Mapping[str, Any], checks: Sequence[tuple[bool, str]]) -> None:
+    """Raise ``ValueError`` with the message of the first failed check (budget first)."""
+    if budget not in budgets:
+        raise ValueError(f"unknown budget {budget!r}; choose one of {sorted(budgets)}")
+    for ok, msg in checks:
+        if not ok:
+            raise ValueError(msg)
 
 
 def prepare_out(out: Path, overwrite: bool, resume: bool) -> bool:

@@ -33,32 +33,20 @@ from ..tasks import drum_material as material
 from ..tasks import drum_real as real
 from ..tasks.drum import CriticKind
 from ..tasks.drum_plant import DrumConfig
-from .common import plot_curves, prepare_out, write_json
+from .common import RunOptions, plot_curves, prepare_out, preset, require, write_json
 from .drum_report import PAPER, plot_performance, table
 
 __all__ = ["DrumExperimentConfig", "PAPER", "config_for", "run"]
 
-Budget = Literal["quick", "paper"]
-
-
 @dataclass
-class DrumExperimentConfig:
+class DrumExperimentConfig(RunOptions):
     """Drum experiment (paper Section 4.4, Table 6); defaults: the paper budget.
 
-    ``--budget quick`` swaps in the short preset (``BUDGETS``) before other flags apply."""
+    ``--budget quick`` (about 3 min on 2 CPU cores) swaps in the short preset (``BUDGETS``)
+    before other flags apply; ``--seed`` seeds initialisation, batches and training rhythms."""
 
-    budget: Budget = "paper"
-    """quick (about 3 min on 2 CPU cores) or paper (longer training)."""
     out: Path = Path("runs/drum")
     """Output folder for results.json, table.md, performance.png, curves.png, config.json."""
-    seed: int = 0
-    """Seeds initialisation, batches and the training rhythms."""
-    overwrite: bool = False
-    """Replace an existing output folder."""
-    resume: bool = False
-    """Continue an interrupted run in the same output folder from its checkpoint."""
-    quiet: bool = False
-    """No progress bars."""
     task: DrumConfig = field(default_factory=DrumConfig)
     """Plant, input and score constants (our choices; see cntrain.tasks.drum_plant)."""
     network: Literal["conv", "mlp"] = "conv"
@@ -81,7 +69,7 @@ class DrumExperimentConfig:
     """Adam learning rate, shared by all networks."""
     lr_final: float = 1.5e-4
     """End of the cosine learning-rate decay."""
-    max_steps: int = 8000
+    max_steps: int = 6000
     """Step cap."""
     max_time_s: float | None = None
     """Wall-clock cap on training (None: none)."""
@@ -122,15 +110,11 @@ TEST_SEED = 30_000  # held-out rhythms: never a training or validation seed
 
 def config_for(budget: str, **overrides: Any) -> DrumExperimentConfig:
     """The preset of ``budget`` with ``overrides`` on top."""
-    if budget not in BUDGETS:
-        raise ValueError(f"unknown budget {budget!r}; choose one of {sorted(BUDGETS)}")
-    return dataclasses.replace(DrumExperimentConfig(), **{"budget": budget, **BUDGETS[budget], **overrides})
+    return preset(DrumExperimentConfig(), BUDGETS, budget, overrides)
 
 
 def validate(cfg: DrumExperimentConfig) -> None:
-    if cfg.budget not in BUDGETS:
-        raise ValueError(f"unknown budget {cfg.budget!r}; choose one of {sorted(BUDGETS)}")
-    checks = [
+    require(cfg.budget, BUDGETS, [
         (cfg.n_networks >= 2, "--n-networks must be >= 2 (paper: 3)"),
         (cfg.batch_size >= 1, "--batch-size must be >= 1"),
         (cfg.lr > 0 and math.isfinite(cfg.lr), "--lr must be a positive number"),
@@ -145,10 +129,7 @@ def validate(cfg: DrumExperimentConfig) -> None:
          "--n-replay-rhythms >= 1"),
         (cfg.test_duration_ms >= 1000 and cfg.test_duration_ms % cfg.task.window_ms == 0,
          "--test-duration-ms must be >= 1000 and a multiple of the 200 ms window"),
-    ]
-    for ok, msg in checks:
-        if not ok:
-            raise ValueError(msg)
+    ])
     if cfg.rhythm_file is not None:
         material.read_rhythm_file(cfg.rhythm_file, cfg.task)  # bad files fail before any work
 

@@ -24,7 +24,16 @@ from ..baselines.supervised import train_supervised
 from ..core.checkpoint import FORMAT, VERSION, atomic_save, atomic_write_text, read_checkpoint
 from ..core.trainer import CollaborativeTrainer
 from ..tasks import griewank as task
-from .common import aggregate_seeds, markdown_table, plot_curves, prepare_out, write_json
+from .common import (
+    RunOptions,
+    aggregate_seeds,
+    markdown_table,
+    plot_curves,
+    prepare_out,
+    preset,
+    require,
+    write_json,
+)
 
 __all__ = ["GriewankConfig", "PAPER", "config_for", "run"]
 
@@ -40,25 +49,16 @@ PAPER = {
 
 
 @dataclass
-class GriewankConfig:
+class GriewankConfig(RunOptions):
     """Griewank experiment (paper Section 4.1, Table 1); defaults: the paper budget.
 
-    ``--budget quick`` swaps in the short preset (``BUDGETS``) before other flags apply."""
+    ``--budget quick`` (<= 2 min on 2 CPU cores, `make demo`) swaps in the short preset
+    (``BUDGETS``) before other flags apply; paper trains to the plateau."""
 
-    budget: Budget = "paper"
-    """quick (<= 2 min on 2 CPU cores, `make demo`) or paper (train to the plateau)."""
     out: Path = Path("runs/griewank")
     """Output folder for results.json, table.md, curves.png, config.json."""
     seeds: int = 1
     """Number of independent seeds (seed, seed+1, ...); reports mean +- std across them."""
-    seed: int = 0
-    """First seed."""
-    overwrite: bool = False
-    """Replace an existing output folder."""
-    resume: bool = False
-    """Continue an interrupted run in the same output folder from its checkpoints."""
-    quiet: bool = False
-    """No progress bars."""
     hidden: tuple[int, ...] = (200, 200, 200)
     """Hidden layer widths (paper: three layers of 200 ReLU units)."""
     n_networks: int = 3
@@ -107,16 +107,11 @@ BUDGETS: dict[str, dict[str, Any]] = {
 
 def config_for(budget: str, **overrides: Any) -> GriewankConfig:
     """The preset of ``budget`` with ``overrides`` on top."""
-    if budget not in BUDGETS:
-        raise ValueError(f"unknown budget {budget!r}; choose one of {sorted(BUDGETS)}")
-    fields: dict[str, Any] = {"budget": budget, **BUDGETS[budget], **overrides}
-    return dataclasses.replace(GriewankConfig(), **fields)
+    return preset(GriewankConfig(), BUDGETS, budget, overrides)
 
 
 def validate(cfg: GriewankConfig) -> None:
-    if cfg.budget not in BUDGETS:
-        raise ValueError(f"unknown budget {cfg.budget!r}; choose one of {sorted(BUDGETS)}")
-    checks = [
+    require(cfg.budget, BUDGETS, [
         (cfg.seeds >= 1, "--seeds must be >= 1"),
         (cfg.n_networks >= 2, "--n-networks must be >= 2 (paper: 3)"),
         (cfg.batch_size >= 1, "--batch-size must be >= 1"),
@@ -128,10 +123,7 @@ def validate(cfg: GriewankConfig) -> None:
         (cfg.input_scale != 0 and cfg.output_scale != 0, "--input-scale/--output-scale must be non-zero"),
         (cfg.n_val >= 1 and cfg.n_test >= 1, "--n-val and --n-test must be >= 1"),
         (cfg.spread_slope is None or cfg.spread_slope > 0, "--spread-slope must be > 0"),
-    ]
-    for ok, msg in checks:
-        if not ok:
-            raise ValueError(msg)
+    ])
 
 
 def _factory(cfg: GriewankConfig) -> Any:
