@@ -57,6 +57,8 @@ class DrumExperimentConfig(RunOptions):
     """Training critic: plain | wide | soft | dense (see cntrain.tasks.drum.make_critic)."""
     soft_weight: float = 0.5
     """Weight of the soft strike train in the dense critic."""
+    wide_weight: float = 0.0
+    """Weight of the wide-kernel onset cosine in the dense critic."""
     count_penalty: float = 0.25
     """Score lost per onset more or fewer than the window's targets (soft, dense)."""
     continuation_ms: int = 50
@@ -213,7 +215,7 @@ def _run(cfg: DrumExperimentConfig, t0: float) -> dict[str, Any]:
     pool = material.training_windows(cfg.n_train_rhythms, tcfg, seed=1000 + cfg.seed)
     val = material.training_windows(cfg.n_val_rhythms, tcfg, seed=2000 + cfg.seed)
     critic = task.make_critic(tcfg, cfg.critic, soft_weight=cfg.soft_weight, count_penalty=cfg.count_penalty,
-                              continuation_ms=cfg.continuation_ms)
+                              continuation_ms=cfg.continuation_ms, wide_weight=cfg.wide_weight)
     trainer = CollaborativeTrainer(lambda: task.make_network(tcfg, cfg.hidden, cfg.network), critic,
                                    n_networks=cfg.n_networks, lr=cfg.lr, batch_size=cfg.batch_size,
                                    seed=cfg.seed,

@@ -80,8 +80,8 @@ def train_cosine(target_bins: Tensor, produced: Tensor, cfg: DrumConfig, sigma: 
 
 def make_critic(cfg: DrumConfig, kind: CriticKind = "dense", wide_sigma_ms: float = 20.0,
                 soft_height: float = 0.1, soft_sigma_ms: float = 3.0, soft_floor: float = 0.5,
-                soft_weight: float = 0.5, continuation_ms: int = 50,
-                count_penalty: float = 0.25) -> Callable[[Tensor, Tensor], Tensor]:
+                soft_weight: float = 0.5, continuation_ms: int = 50, count_penalty: float = 0.25,
+                wide_weight: float = 0.0) -> Callable[[Tensor, Tensor], Tensor]:
     """Training critic ``critic(x: [B, 32], y: [N, B, 40]) -> [N, B]`` (higher is better).
 
     Each of the N * B command windows is played on the nominal plant from the state in x;
@@ -95,7 +95,7 @@ def make_critic(cfg: DrumConfig, kind: CriticKind = "dense", wide_sigma_ms: floa
       head; non-zero before any onset), bumps of ``soft_sigma_ms``, with the amplitude
       floor ``soft_floor`` (see :func:`train_cosine`) so hovering slowly near the head at
       the right time does not score like a strike;
-    * ``dense`` (default): ``plain + soft_weight * soft``.
+    * ``dense`` (default): ``plain + wide_weight * wide + soft_weight * soft``.
 
     Every kind but ``plain`` and ``wide`` also loses ``count_penalty`` per onset more or
     fewer than the targets (bounces and double strikes hardly change a smoothed cosine).
@@ -119,9 +119,12 @@ def make_critic(cfg: DrumConfig, kind: CriticKind = "dense", wide_sigma_ms: floa
         trace = simulate(state, torch.cat([u, u.new_zeros(n * b, continuation_ms)], -1), cfg)
         bins = xs[:, 2 : 2 + cfg.n_bins + continuation_ms // cfg.bin_ms]
         score = torch.zeros(n * b)
-        if kind != "soft":
-            sigma = wide_sigma_ms if kind == "wide" else cfg.sigma_ms
-            score = score + train_cosine(bins, trace.onsets.to(y.dtype), cfg, sigma)
+        onsets = trace.onsets.to(y.dtype)
+        if kind in ("plain", "dense"):
+            score = score + train_cosine(bins, onsets, cfg, cfg.sigma_ms)
+        if kind == "wide" or (kind == "dense" and wide_weight):
+            weight = wide_weight if kind == "dense" else 1.0
+            score = score + weight * train_cosine(bins, onsets, cfg, wide_sigma_ms)
         if kind in ("soft", "dense"):
             soft = (-trace.omega).clamp_min(0) / cfg.command_scale * torch.exp(-trace.phi / soft_height)
             weight = soft_weight if kind == "dense" else 1.0
