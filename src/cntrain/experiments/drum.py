@@ -57,7 +57,7 @@ class DrumExperimentConfig(RunOptions):
     """Training critic: plain | wide | soft | dense (see cntrain.tasks.drum.make_critic)."""
     soft_weight: float = 0.5
     """Weight of the soft strike train in the dense critic."""
-    wide_weight: float = 0.0
+    wide_weight: float = 1.0
     """Weight of the wide-kernel onset cosine in the dense critic."""
     count_penalty: float = 0.25
     """Score lost per onset more or fewer than the window's targets (soft, dense)."""

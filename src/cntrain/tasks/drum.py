@@ -81,7 +81,7 @@ def train_cosine(target_bins: Tensor, produced: Tensor, cfg: DrumConfig, sigma: 
 def make_critic(cfg: DrumConfig, kind: CriticKind = "dense", wide_sigma_ms: float = 20.0,
                 soft_height: float = 0.1, soft_sigma_ms: float = 3.0, soft_floor: float = 0.5,
                 soft_weight: float = 0.5, continuation_ms: int = 50, count_penalty: float = 0.25,
-                wide_weight: float = 0.0) -> Callable[[Tensor, Tensor], Tensor]:
+                wide_weight: float = 1.0) -> Callable[[Tensor, Tensor], Tensor]:
     """Training critic ``critic(x: [B, 32], y: [N, B, 40]) -> [N, B]`` (higher is better).
 
     Each of the N * B command windows is played on the nominal plant from the state in x;
