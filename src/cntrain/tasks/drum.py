@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import functools
 from collections.abc import Callable, Sequence
+from dataclasses import dataclass
 from typing import Literal, cast
 
 import numpy as np
@@ -178,12 +179,14 @@ def timing_error_ms(target_ms: Sequence[float] | np.ndarray, produced_ms: Sequen
     return (float(np.mean(errors)) if errors else float("nan")), len(errors)
 
 
+@dataclass
 class Playback:
     """Result of :func:`play`: ``loudness, phi: [R, T]`` per ms (onsets where loudness > 0)
     and the policy's inputs ``inputs: [R, windows, 32]``."""
 
-    def __init__(self, loudness: Tensor, phi: Tensor, inputs: Tensor) -> None:
-        self.loudness, self.phi, self.inputs = loudness, phi, inputs
+    loudness: Tensor
+    phi: Tensor
+    inputs: Tensor
 
     def onset_times(self, r: int) -> np.ndarray:
         """Onset times (ms) of performance ``r``."""

@@ -22,6 +22,7 @@ import numpy as np
 import torch
 from torch import Tensor
 
+from .drum import window_inputs
 from .drum_plant import DrumConfig, StickState, simulate
 
 __all__ = ["StrokeModel", "Rhythm", "random_rhythms", "training_windows", "metric_patterns", "to_grid",
@@ -131,8 +132,6 @@ def random_rhythms(n: int, cfg: DrumConfig, seed: int, model: StrokeModel | None
 def training_windows(n_rhythms: int, cfg: DrumConfig, seed: int, model: StrokeModel | None = None) -> Tensor:
     """Network inputs ``[n_rhythms * windows, 32]`` cut from playable random rhythms: the
     state the stroke sequence had at each window start and that window's target bins."""
-    from .drum import window_inputs
-
     rhythms, phi0, omega0 = random_rhythms(n_rhythms, cfg, seed, model, with_states=True)
     duration = rhythms[0].duration_ms
     grid = to_grid(rhythms, duration)
