@@ -14,19 +14,21 @@ interrupted run never leaves a ``results.json`` behind.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import json
 import math
 import shutil
 import statistics
-from collections.abc import Mapping, Sequence
+import time
+from collections.abc import Iterator, Mapping, Sequence
 from pathlib import Path
-from typing import Any, Literal, TypeVar
+from typing import Any, Literal, Protocol, TypeVar
 
 from ..core.checkpoint import atomic_write_text
 
-__all__ = ["RunOptions", "preset", "require", "prepare_out", "to_jsonable", "write_json", "aggregate_seeds",
-           "markdown_table", "plot_curves"]
+__all__ = ["RunOptions", "TrainingFields", "preset", "require", "training_checks", "prepare_out",
+           "output_folder", "to_jsonable", "write_json", "aggregate_seeds", "markdown_table", "plot_curves"]
 
 Budget = Literal["quick", "paper"]
 C = TypeVar("C")
@@ -58,6 +60,32 @@ def preset(default: C, budgets: Mapping[str, Mapping[str, Any]], budget: str,
     return dataclasses.replace(default, **{"budget": budget, **budgets[budget], **overrides})  # type: ignore[type-var]
 
 
+class TrainingFields(Protocol):
+    """Config fields that every CNT experiment has (checked by :func:`training_checks`)."""
+
+    n_networks: int
+    batch_size: int
+    lr: float
+    lr_final: float
+    max_steps: int
+    eval_every: int
+    patience: int | None
+    hidden: tuple[int, ...]
+
+
+def training_checks(cfg: TrainingFields) -> list[tuple[bool, str]]:
+    """``(ok, message)`` for the shared training fields, for :func:`require`."""
+    return [
+        (cfg.n_networks >= 2, "--n-networks must be >= 2 (paper: 3)"),
+        (cfg.batch_size >= 1, "--batch-size must be >= 1"),
+        (cfg.lr > 0 and math.isfinite(cfg.lr), "--lr must be a positive number"),
+        (0 <= cfg.lr_final <= cfg.lr, "--lr-final must be in [0, lr]"),
+        (cfg.max_steps >= 1 and cfg.eval_every >= 1, "--max-steps and --eval-every must be >= 1"),
+        (cfg.patience is None or cfg.patience >= 1, "--patience must be >= 1 (or None)"),
+        (len(cfg.hidden) >= 1 and min(cfg.hidden) >= 1, "--hidden needs widths >= 1"),
+    ]
+
+
 def require(budget: str, budgets: Mapping[str, Any], checks: Sequence[tuple[bool, str]]) -> None:
     """Raise ``ValueError`` with the message of the first failed check (budget first)."""
     if budget not in budgets:
@@ -84,6 +112,21 @@ def prepare_out(out: Path, overwrite: bool, resume: bool) -> bool:
     created = not out.exists()
     out.mkdir(parents=True, exist_ok=True)
     return created
+
+
+@contextlib.contextmanager
+def output_folder(cfg: RunOptions) -> Iterator[float]:
+    """Prepare ``cfg.out`` (see :func:`prepare_out`), write ``config.json`` and yield the start
+    time; an exception inside removes a folder this call created (a failed run leaves nothing
+    behind), while Ctrl-C (``KeyboardInterrupt``) keeps it with its checkpoints."""
+    created = prepare_out(cfg.out, cfg.overwrite, cfg.resume)
+    write_json(cfg.out / "config.json", cfg)
+    try:
+        yield time.perf_counter()
+    except Exception:
+        if created:
+            shutil.rmtree(cfg.out, ignore_errors=True)
+        raise
 
 
 def to_jsonable(obj: Any) -> Any:

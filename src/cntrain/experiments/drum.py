@@ -13,8 +13,6 @@ Supervised phi is impossible here: there are no labels (commands) to learn from.
 from __future__ import annotations
 
 import dataclasses
-import math
-import shutil
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -33,7 +31,7 @@ from ..tasks import drum_material as material
 from ..tasks import drum_real as real
 from ..tasks.drum import CriticKind
 from ..tasks.drum_plant import DrumConfig
-from .common import RunOptions, plot_curves, prepare_out, preset, require, write_json
+from .common import RunOptions, output_folder, plot_curves, preset, require, training_checks, write_json
 from .drum_report import PAPER, plot_performance, table
 
 __all__ = ["DrumExperimentConfig", "PAPER", "config_for", "run"]
@@ -117,13 +115,7 @@ def config_for(budget: str, **overrides: Any) -> DrumExperimentConfig:
 
 def validate(cfg: DrumExperimentConfig) -> None:
     require(cfg.budget, BUDGETS, [
-        (cfg.n_networks >= 2, "--n-networks must be >= 2 (paper: 3)"),
-        (cfg.batch_size >= 1, "--batch-size must be >= 1"),
-        (cfg.lr > 0 and math.isfinite(cfg.lr), "--lr must be a positive number"),
-        (0 <= cfg.lr_final <= cfg.lr, "--lr-final must be in [0, lr]"),
-        (cfg.max_steps >= 1 and cfg.eval_every >= 1, "--max-steps and --eval-every must be >= 1"),
-        (cfg.patience is None or cfg.patience >= 1, "--patience must be >= 1 (or None)"),
-        (len(cfg.hidden) >= 1 and min(cfg.hidden) >= 1, "--hidden needs widths >= 1"),
+        *training_checks(cfg),
         (min(cfg.n_train_rhythms, cfg.n_val_rhythms, cfg.n_test_random + cfg.n_test_metric) >= 1,
          "--n-train-rhythms, --n-val-rhythms and the test sets need at least one rhythm"),
         (cfg.critic in ("plain", "wide", "soft", "dense"), "--critic must be plain|wide|soft|dense"),
@@ -198,16 +190,8 @@ def evaluate(policies: list[Any], sim_set: list[material.Rhythm], performance: m
 def run(cfg: DrumExperimentConfig) -> dict[str, Any]:
     """Run the experiment and write its files into ``cfg.out``; returns results.json's content."""
     validate(cfg)
-    created = prepare_out(cfg.out, cfg.overwrite, cfg.resume)
-    write_json(cfg.out / "config.json", cfg)
-    t0 = time.perf_counter()
-    try:
-        results = _run(cfg, t0)
-    except Exception:
-        if created:  # a failed run leaves nothing behind (an interrupted one keeps its checkpoint)
-            shutil.rmtree(cfg.out, ignore_errors=True)
-        raise
-    return results
+    with output_folder(cfg) as t0:  # a failed run leaves nothing behind
+        return _run(cfg, t0)
 
 
 def _run(cfg: DrumExperimentConfig, t0: float) -> dict[str, Any]:

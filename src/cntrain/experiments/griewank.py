@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import shutil
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -28,16 +27,15 @@ from .common import (
     RunOptions,
     aggregate_seeds,
     markdown_table,
+    output_folder,
     plot_curves,
-    prepare_out,
     preset,
     require,
+    training_checks,
     write_json,
 )
 
 __all__ = ["GriewankConfig", "PAPER", "config_for", "run"]
-
-Budget = Literal["quick", "paper"]
 
 # Table 1 of the paper: mean absolute error and its standard deviation.
 PAPER = {
@@ -113,13 +111,7 @@ def config_for(budget: str, **overrides: Any) -> GriewankConfig:
 def validate(cfg: GriewankConfig) -> None:
     require(cfg.budget, BUDGETS, [
         (cfg.seeds >= 1, "--seeds must be >= 1"),
-        (cfg.n_networks >= 2, "--n-networks must be >= 2 (paper: 3)"),
-        (cfg.batch_size >= 1, "--batch-size must be >= 1"),
-        (cfg.lr > 0 and math.isfinite(cfg.lr), "--lr must be a positive number"),
-        (0 <= cfg.lr_final <= cfg.lr, "--lr-final must be in [0, lr]"),
-        (cfg.max_steps >= 1 and cfg.eval_every >= 1, "--max-steps and --eval-every must be >= 1"),
-        (cfg.patience is None or cfg.patience >= 1, "--patience must be >= 1 (or None)"),
-        (len(cfg.hidden) >= 1 and min(cfg.hidden) >= 1, "--hidden needs widths >= 1"),
+        *training_checks(cfg),
         (cfg.input_scale != 0 and cfg.output_scale != 0, "--input-scale/--output-scale must be non-zero"),
         (cfg.n_val >= 1 and cfg.n_test >= 1, "--n-val and --n-test must be >= 1"),
         (cfg.spread_slope is None or cfg.spread_slope > 0, "--spread-slope must be > 0"),
@@ -189,19 +181,12 @@ def run_seed(cfg: GriewankConfig, seed: int, out: Path) -> tuple[dict[str, dict[
 def run(cfg: GriewankConfig) -> dict[str, Any]:
     """Run the experiment and write its files into ``cfg.out``; returns results.json's content."""
     validate(cfg)
-    created = prepare_out(cfg.out, cfg.overwrite, cfg.resume)
-    write_json(cfg.out / "config.json", cfg)
-    t0 = time.perf_counter()
     per_seed, infos = [], []
-    try:
+    with output_folder(cfg) as t0:  # a failed run leaves nothing behind
         for k in range(cfg.seeds):
             rows, info = run_seed(cfg, cfg.seed + k, cfg.out)
             per_seed.append(rows)
             infos.append(info)
-    except Exception:
-        if created:  # a failed run leaves nothing behind (an interrupted one keeps its checkpoints)
-            shutil.rmtree(cfg.out, ignore_errors=True)
-        raise
     rows = aggregate_seeds(per_seed)
     wall = time.perf_counter() - t0
     ratios = {k: rows[k]["mean"] / rows["phi"]["mean"] for k in rows if k != "phi"}
