@@ -71,6 +71,20 @@ def test_train_cosine_empty_conventions() -> None:
     assert drum.train_cosine(one, strike, CFG, 3.0).item() > 0.95  # 0.5 ms from the bin centre 34.5
 
 
+def test_train_cosine_is_smooth_where_the_strict_metric_is_not() -> None:
+    target = torch.zeros(1, 20)
+    target[0, 3] = 1  # bin [30, 40), centre 34.5
+    inside, outside = torch.zeros(1, 200), torch.zeros(1, 200)
+    inside[0, 39] = 1  # last ms of the bin
+    outside[0, 40] = 1  # 1 ms outside
+    a = drum.train_cosine(target, inside, CFG, 3.0).item()
+    b = drum.train_cosine(target, outside, CFG, 3.0).item()
+    # bumps 4.5 and 5.5 ms apart: cosine exp(-d^2 / (4 sigma^2))
+    assert a == pytest.approx(math.exp(-(4.5**2) / 36), abs=2e-3)
+    assert b == pytest.approx(math.exp(-(5.5**2) / 36), abs=2e-3)
+    assert drum.strict_cosine([35.0], [39.0], 200) == 1.0 and drum.strict_cosine([35.0], [40.0], 200) == 0.0
+
+
 def test_plain_critic_scores_a_strike_on_time() -> None:
     # full-speed down stroke from rest at the top sounds at t = 50 ms (bin 5), then lift
     y = torch.cat([torch.full((1, 1, 10), -30.0), torch.full((1, 1, 30), 30.0)], -1)
