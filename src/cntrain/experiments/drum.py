@@ -69,7 +69,7 @@ class DrumExperimentConfig(RunOptions):
     """Adam learning rate, shared by all networks."""
     lr_final: float = 1.5e-4
     """End of the cosine learning-rate decay."""
-    max_steps: int = 6000
+    max_steps: int = 15_000
     """Step cap."""
     max_time_s: float | None = None
     """Wall-clock cap on training (None: none)."""
@@ -79,7 +79,7 @@ class DrumExperimentConfig(RunOptions):
     """Stop after this many validations without improvement (None: never)."""
     n_train_rhythms: int = 512
     """Playable random rhythms (10 s each) cut into training windows."""
-    replay_rounds: int = 3
+    replay_rounds: int = 5
     """Training runs in replay_rounds + 1 equal stages; after each but the last, the networks
     play n_replay_rhythms new training rhythms and the windows they met (their own stick
     states, the rhythm's targets) join the training windows (0: generated states only)."""
