@@ -21,7 +21,7 @@ import torch
 import tyro
 
 from .core.checkpoint import atomic_write_text
-from .experiments import fk, griewank, ik, pendulum
+from .experiments import drum, fk, griewank, ik, pendulum
 
 # name -> (config class, preset builder, runner)
 EXPERIMENTS: dict[str, tuple[type, Callable[..., Any], Callable[[Any], dict[str, Any]]]] = {
@@ -29,6 +29,7 @@ EXPERIMENTS: dict[str, tuple[type, Callable[..., Any], Callable[[Any], dict[str,
     "pendulum": (pendulum.PendulumConfig, pendulum.config_for, pendulum.run),
     "fk": (fk.FKConfig, fk.config_for, fk.run),
     "ik": (ik.IKConfig, ik.config_for, ik.run),
+    "drum": (drum.DrumExperimentConfig, drum.config_for, drum.run),
 }
 
 
@@ -79,7 +80,7 @@ def _parse(cls: type, args: list[str], default: Any, prog: str) -> Any:
 def _reproduce(name: str, args: list[str]) -> int:
     cls, preset, runner = EXPERIMENTS[name]
     budget = _budget(args, cls().budget)
-    cfg = _parse(cls, _split_lists(args), preset(budget), f"cntrain reproduce {name}")
+    cfg = _parse(cls, args, preset(budget), f"cntrain reproduce {name}")
     results = runner(cfg)
     out = Path(cfg.out)
     print((out / "table.md").read_text())
