@@ -5,7 +5,7 @@ dynamics inside the CNT critic (``[3, 256, 25]`` torque plans per call) against
 ``gym_steps_per_s``, gymnasium's ``Pendulum-v1`` stepped one env at a time.
 (b) ``cnt_time_to_150_s`` / ``ddpg_time_to_150_s``: training wall seconds until the
 100-episode mean return (reset seeds ``eval_seed..eval_seed+99``) reaches -150, for
-CNT (the quick-budget recipe, chosen network) and SB3 DDPG (zoo settings).  The
+CNT (the quick-budget recipe and its episode-based selection) and SB3 DDPG (zoo settings).  The
 evaluations themselves are not counted; ``None`` means the budget ran out first.
 """
 
@@ -50,33 +50,36 @@ def _mean100(planner: task.Planner, apply: int, eval_seed: int) -> float:
 
 
 def _cnt_time(target: float, eval_seed: int, every: int) -> tuple[float | None, list[list[float]]]:
+    """The quick-budget recipe with its episode-based selection (``select_by="episodes"``):
+    after every ``every`` steps the network with the best simulated validation return so
+    far is scored in the real env.  The clock counts training and that selection, not
+    the real-env scoring."""
     cfg = config_for("quick")
     trainer = CollaborativeTrainer(
-        lambda: task.make_policy(cfg.hidden, cfg.horizon),
-        task.make_critic(),
-        lr=cfg.lr,
-        batch_size=cfg.batch_size,
-        seed=cfg.seed,
-        lr_schedule=cfg.lr_schedule,
-        lr_final=cfg.lr_final,
-        schedule_steps=cfg.max_steps,
-        selection=cfg.selection,
-        quiet=True,
+        lambda: task.make_policy(cfg.hidden, cfg.horizon), task.make_critic(), lr=cfg.lr,
+        batch_size=cfg.batch_size, seed=cfg.seed, lr_schedule=cfg.lr_schedule, lr_final=cfg.lr_final,
+        schedule_steps=cfg.max_steps, quiet=True,
     )
     x_val = task.sample_states(cfg.n_val, torch.Generator().manual_seed(1_000_003 + cfg.seed))
+    x0 = task.reset_states(cfg.n_val_episodes, torch.Generator().manual_seed(2_000_003 + cfg.seed))
     trace: list[list[float]] = []
+    best_score, best_net, spent = -float("inf"), None, 0.0
+    t0 = time.perf_counter()
     for stop in range(every, cfg.max_steps + 1, every):
-        res = trainer.fit(
-            lambda b, g: task.sample_states(b, g, max_speed=cfg.train_speed),
-            max_steps=stop,
-            val_inputs=x_val,
-            eval_every=every,
-            patience=None,
-        )
-        mean = _mean100(task.network_planner(res.network), cfg.apply, eval_seed)
-        trace.append([res.wall_s, mean])
+        trainer.fit(lambda b, g: task.sample_states(b, g, max_speed=cfg.train_speed), max_steps=stop,
+                    val_inputs=x_val, eval_every=every, patience=None)
+        for i in range(cfg.n_networks):
+            net = trainer.ensemble.network(i)
+            score = float(task.simulate_episodes(net, x0, cfg.apply).mean())
+            if score > best_score:
+                best_score, best_net = score, net
+        t_eval = time.perf_counter()
+        assert best_net is not None
+        mean = _mean100(task.network_planner(best_net), cfg.apply, eval_seed)
+        trace.append([t_eval - t0 - spent, mean])
+        spent += time.perf_counter() - t_eval
         if mean >= target:
-            return res.wall_s, trace
+            return trace[-1][0], trace
     return None, trace
 
 
