@@ -93,6 +93,8 @@ class PendulumConfig:
     """Final learning rate of the cosine schedule."""
     max_steps: int = 60_000
     """Training steps for CNT and the oracle."""
+    schedule_steps: int | None = None
+    """Steps over which the cosine schedule decays (then stays at lr_final); None: max_steps."""
     eval_every: int = 2500
     """Steps between validations (mean 25-step critic on held-out states)."""
     train_speed: float = 8.0
@@ -183,6 +185,7 @@ def validate(cfg: PendulumConfig) -> None:
         (cfg.rank_on in ("torques", "raw"), "--rank-on must be torques or raw"),
         (cfg.select_by in ("episodes", "critic"), "--select-by must be episodes or critic"),
         (cfg.n_val_episodes >= 1, "--n-val-episodes must be >= 1"),
+        (cfg.schedule_steps is None or cfg.schedule_steps >= 1, "--schedule-steps must be >= 1"),
         (0 <= cfg.terminal_steps_to_go <= 200, "--terminal-steps-to-go must be in [0, 200]"),
     ]
     for ok, msg in checks:
@@ -223,6 +226,7 @@ def _train(cfg: PendulumConfig, out: Path, dp: DPController | None) -> dict[str,
             seed=cfg.seed,
             lr_schedule=cfg.lr_schedule,
             lr_final=cfg.lr_final,
+            schedule_steps=cfg.schedule_steps or cfg.max_steps,  # fixed horizon across selection chunks
         )
         if cfg.init_from is not None:
             trainer.init_from(cfg.init_from)
