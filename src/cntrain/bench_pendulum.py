@@ -49,16 +49,17 @@ def _mean100(planner: task.Planner, apply: int, eval_seed: int) -> float:
     return float(task.run_episodes(planner, range(eval_seed, eval_seed + 100), apply=apply)[0].mean())
 
 
-def _cnt_time(target: float, eval_seed: int, every: int) -> tuple[float | None, list[list[float]]]:
+def _cnt_time(target: float, eval_seed: int) -> tuple[float | None, list[list[float]]]:
     """The quick-budget recipe with its episode-based selection (``select_by="episodes"``):
     after every ``every`` steps the network with the best simulated validation return so
     far is scored in the real env.  The clock counts training and that selection, not
     the real-env scoring."""
     cfg = config_for("quick")
+    every = cfg.eval_every  # the experiment's selection chunks (and, with lr_horizon=chunk, its cosine)
     trainer = CollaborativeTrainer(
         lambda: task.make_policy(cfg.hidden, cfg.horizon), task.make_critic(), lr=cfg.lr,
         batch_size=cfg.batch_size, seed=cfg.seed, lr_schedule=cfg.lr_schedule, lr_final=cfg.lr_final,
-        schedule_steps=cfg.max_steps, quiet=True,
+        schedule_steps=None if cfg.lr_horizon == "chunk" else cfg.schedule_steps or cfg.max_steps, quiet=True,
     )
     x_val = task.sample_states(cfg.n_val, torch.Generator().manual_seed(1_000_003 + cfg.seed))
     x0 = task.reset_states(cfg.n_val_episodes, torch.Generator().manual_seed(2_000_003 + cfg.seed))
@@ -106,12 +107,11 @@ def bench_pendulum(
     target: float = -150.0,
     eval_seed: int = 10_000,
     seconds: float = 3.0,
-    cnt_every: int = 2000,
     ddpg_every: int = 1000,
 ) -> dict[str, Any]:
     """One JSON-able dict with the keys of issue 4, section 5, plus the traces."""
     batched, gym_rate = _throughput(seconds)
-    cnt_t, cnt_trace = _cnt_time(target, eval_seed, cnt_every)
+    cnt_t, cnt_trace = _cnt_time(target, eval_seed)
     ddpg_t, ddpg_trace = _ddpg_time(target, eval_seed, ddpg_every)
     return {
         "batched_steps_per_s": batched,

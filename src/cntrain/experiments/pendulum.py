@@ -93,8 +93,12 @@ class PendulumConfig:
     """Final learning rate of the cosine schedule."""
     max_steps: int = 60_000
     """Training steps for CNT and the oracle."""
+    lr_horizon: Literal["chunk", "run"] = "chunk"
+    """CNT's cosine horizon: chunk = the end of the current eval_every chunk of episode selection
+    (each chunk sweeps down to lr_final, from peaks that shrink as training goes on; measured best,
+    see the README's ablation), run = one cosine over schedule_steps."""
     schedule_steps: int | None = None
-    """Steps over which the cosine schedule decays (then stays at lr_final); None: max_steps."""
+    """With lr_horizon=run: steps over which the cosine decays (then stays at lr_final); None: max_steps."""
     eval_every: int = 2500
     """Steps between validations (mean 25-step critic on held-out states)."""
     train_speed: float = 8.0
@@ -186,6 +190,7 @@ def validate(cfg: PendulumConfig) -> None:
         (cfg.select_by in ("episodes", "critic"), "--select-by must be episodes or critic"),
         (cfg.n_val_episodes >= 1, "--n-val-episodes must be >= 1"),
         (cfg.schedule_steps is None or cfg.schedule_steps >= 1, "--schedule-steps must be >= 1"),
+        (cfg.lr_horizon in ("chunk", "run"), "--lr-horizon must be chunk or run"),
         (0 <= cfg.terminal_steps_to_go <= 200, "--terminal-steps-to-go must be in [0, 200]"),
     ]
     for ok, msg in checks:
@@ -226,7 +231,7 @@ def _train(cfg: PendulumConfig, out: Path, dp: DPController | None) -> dict[str,
             seed=cfg.seed,
             lr_schedule=cfg.lr_schedule,
             lr_final=cfg.lr_final,
-            schedule_steps=cfg.schedule_steps or cfg.max_steps,  # fixed horizon across selection chunks
+            schedule_steps=_schedule_steps(cfg),
         )
         if cfg.init_from is not None:
             trainer.init_from(cfg.init_from)
@@ -273,6 +278,12 @@ def _train(cfg: PendulumConfig, out: Path, dp: DPController | None) -> dict[str,
         got["wall_s"]["oracle"] = orc.wall_s
         got["curves"]["oracle"] = (orc.history.samples, [r[0] for r in orc.history.val_score])
     return got
+
+
+def _schedule_steps(cfg: PendulumConfig) -> int | None:
+    """The trainer's ``schedule_steps``: None makes each ``fit(max_steps=chunk_end)`` call
+    its own cosine horizon (lr_horizon=chunk)."""
+    return None if cfg.lr_horizon == "chunk" else cfg.schedule_steps or cfg.max_steps
 
 
 def _fit_cnt(
