@@ -96,7 +96,8 @@ class PendulumConfig:
     lr_horizon: Literal["chunk", "run"] = "chunk"
     """CNT's cosine horizon: chunk = the end of the current eval_every chunk of episode selection
     (each chunk sweeps down to lr_final, from peaks that shrink as training goes on; measured best,
-    see the README's ablation), run = one cosine over schedule_steps."""
+    see the README's ablation; with select_by=critic there are no chunks: one horizon), run = one
+    cosine over schedule_steps."""
     schedule_steps: int | None = None
     """With lr_horizon=run: steps over which the cosine decays (then stays at lr_final); None: max_steps."""
     eval_every: int = 2500
@@ -207,8 +208,9 @@ def _train(cfg: PendulumConfig, out: Path, dp: DPController | None) -> dict[str,
 
     Both maximise the same score: the H-step return (plus the DP terminal value with
     ``terminal_value="dp"``); CNT only ranks it, the oracle backpropagates through it."""
-    use_dp = dp is not None and cfg.terminal_value == "dp"
-    terminal = dp.terminal(cfg.terminal_steps_to_go) if dp is not None and use_dp else None
+    terminal = None
+    if dp is not None and cfg.terminal_value == "dp":
+        terminal = dp.terminal(cfg.terminal_steps_to_go)
     critic = task.make_critic(terminal=terminal)  # x: [B, 3], y: [..., B, H] -> [..., B]
     x_val = task.sample_states(
         cfg.n_val, torch.Generator().manual_seed(1_000_003 + cfg.seed), max_speed=cfg.train_speed
