@@ -11,31 +11,21 @@ Run: .venv/bin/python examples/pendulum.py [steps]
 
 import sys
 
-import gymnasium as gym
 import numpy as np
 import torch
 from torch import nn
 
 import cntrain
-from cntrain.nets import Affine
 from cntrain.tasks import pendulum
 
 
 def make_policy() -> nn.Module:
-    return nn.Sequential(*cntrain.mlp(3, [30, 30, 30], 25), nn.Tanh(), Affine(2.0))
+    return pendulum.make_policy(hidden=(30, 30, 30), horizon=25)  # ... -> 2 * tanh: torques in [-2, 2]
 
 
-@torch.no_grad()
 def episode_return(policy: nn.Module, seed: int, apply: int = 5) -> float:
-    env = gym.make("Pendulum-v1")
-    obs, _ = env.reset(seed=seed)
-    total = 0.0
-    for _ in range(200 // apply):
-        torques = policy(torch.as_tensor(obs, dtype=torch.float32).unsqueeze(0))[0]
-        for u in torques[:apply].tolist():
-            obs, reward, *_ = env.step(np.array([u], dtype=np.float32))
-            total += float(reward)
-    return total
+    """One 200-step episode in gymnasium's Pendulum-v1 from reset(seed), re-planning every ``apply``."""
+    return float(pendulum.run_episodes(pendulum.network_planner(policy), [seed], apply=apply)[0][0])
 
 
 def train(steps: int) -> cntrain.FitResult:

@@ -19,7 +19,7 @@ import numpy as np
 import torch
 
 from .core.trainer import CollaborativeTrainer
-from .experiments.pendulum import config_for
+from .experiments.pendulum import cnt_schedule_steps, config_for, fit_selecting_by_episodes
 from .tasks import pendulum as task
 
 __all__ = ["bench_pendulum"]
@@ -51,37 +51,29 @@ def _mean100(planner: task.Planner, apply: int, eval_seed: int) -> float:
 
 def _cnt_time(target: float, eval_seed: int) -> tuple[float | None, list[list[float]]]:
     """The quick-budget recipe with its episode-based selection (``select_by="episodes"``):
-    after every ``every`` steps the network with the best simulated validation return so
-    far is scored in the real env.  The clock counts training and that selection, not
-    the real-env scoring."""
+    after every selection chunk the network chosen so far is scored in the real env.  The
+    clock counts training and that selection, not the real-env scoring."""
     cfg = config_for("quick")
-    every = cfg.eval_every  # the experiment's selection chunks (and, with lr_horizon=chunk, its cosine)
     trainer = CollaborativeTrainer(
         lambda: task.make_policy(cfg.hidden, cfg.horizon), task.make_critic(), lr=cfg.lr,
         batch_size=cfg.batch_size, seed=cfg.seed, lr_schedule=cfg.lr_schedule, lr_final=cfg.lr_final,
-        schedule_steps=None if cfg.lr_horizon == "chunk" else cfg.schedule_steps or cfg.max_steps, quiet=True,
+        schedule_steps=cnt_schedule_steps(cfg), quiet=True,
     )
     x_val = task.sample_states(cfg.n_val, torch.Generator().manual_seed(1_000_003 + cfg.seed))
-    x0 = task.reset_states(cfg.n_val_episodes, torch.Generator().manual_seed(2_000_003 + cfg.seed))
     trace: list[list[float]] = []
-    best_score, best_net, spent = -float("inf"), None, 0.0
+    spent = [0.0]  # real-env scoring seconds, taken off the clock
     t0 = time.perf_counter()
-    for stop in range(every, cfg.max_steps + 1, every):
-        trainer.fit(lambda b, g: task.sample_states(b, g, max_speed=cfg.train_speed), max_steps=stop,
-                    val_inputs=x_val, eval_every=every, patience=None)
-        for i in range(cfg.n_networks):
-            net = trainer.ensemble.network(i)
-            score = float(task.simulate_episodes(net, x0, cfg.apply).mean())
-            if score > best_score:
-                best_score, best_net = score, net
+
+    def score(net: torch.nn.Module) -> bool:
         t_eval = time.perf_counter()
-        assert best_net is not None
-        mean = _mean100(task.network_planner(best_net), cfg.apply, eval_seed)
-        trace.append([t_eval - t0 - spent, mean])
-        spent += time.perf_counter() - t_eval
-        if mean >= target:
-            return trace[-1][0], trace
-    return None, trace
+        mean = _mean100(task.network_planner(net), cfg.apply, eval_seed)
+        trace.append([t_eval - t0 - spent[0], mean])
+        spent[0] += time.perf_counter() - t_eval
+        return mean >= target
+
+    fit_selecting_by_episodes(cfg, trainer, x_val, after_chunk=score)
+    hit = [t for t, m in trace if m >= target]
+    return (hit[0] if hit else None), trace
 
 
 def _ddpg_time(target: float, eval_seed: int, every: int) -> tuple[float | None, list[list[float]]]:

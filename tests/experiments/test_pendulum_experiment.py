@@ -113,3 +113,19 @@ def test_policy_checkpoint_holds_the_scored_network(tmp_path: Path) -> None:
     net = load(tmp_path / "s" / "checkpoints" / "policy.pt")
     again = task.run_episodes(task.network_planner(net), range(10_000, 10_003), apply=5)[0]
     assert float(np.mean(again)) == doc["rows"][doc["chosen"]]["mean"]
+
+
+def test_fit_selecting_by_episodes_stops_when_after_chunk_says_so() -> None:
+    import torch
+
+    from cntrain.core.trainer import CollaborativeTrainer
+    from cntrain.tasks import pendulum as task
+
+    cfg = exp.config_for("quick", **{**TINY, "n_val_episodes": 8})
+    trainer = CollaborativeTrainer(lambda: task.make_policy(cfg.hidden, cfg.horizon), task.make_critic(),
+                                   batch_size=cfg.batch_size, quiet=True)
+    seen: list[torch.nn.Module] = []
+    res, sel = exp.fit_selecting_by_episodes(cfg, trainer, task.sample_states(32, torch.Generator()),
+                                             after_chunk=lambda net: seen.append(net) is None)
+    assert sel["steps"] == [30] and trainer.step == 30 and len(seen) == 1
+    assert res.network is res.networks[res.chosen] and len(res.networks) == 3

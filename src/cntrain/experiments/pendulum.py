@@ -33,7 +33,8 @@ from ..core.trainer import CollaborativeTrainer
 from ..tasks import pendulum as task
 from .common import plot_curves, prepare_out, write_json
 
-__all__ = ["PendulumConfig", "PAPER_100", "PAPER_10K", "METHODS", "config_for", "run"]
+__all__ = ["PendulumConfig", "PAPER_100", "PAPER_10K", "METHODS", "config_for", "run",
+           "fit_selecting_by_episodes", "cnt_schedule_steps"]
 
 Budget = Literal["quick", "paper"]
 METHODS = ("cnt", "oracle", "ddpg", "td3", "sac", "planner", "dp")
@@ -233,7 +234,7 @@ def _train(cfg: PendulumConfig, out: Path, dp: DPController | None) -> dict[str,
             seed=cfg.seed,
             lr_schedule=cfg.lr_schedule,
             lr_final=cfg.lr_final,
-            schedule_steps=_schedule_steps(cfg),
+            schedule_steps=cnt_schedule_steps(cfg),
         )
         if cfg.init_from is not None:
             trainer.init_from(cfg.init_from)
@@ -282,7 +283,7 @@ def _train(cfg: PendulumConfig, out: Path, dp: DPController | None) -> dict[str,
     return got
 
 
-def _schedule_steps(cfg: PendulumConfig) -> int | None:
+def cnt_schedule_steps(cfg: PendulumConfig) -> int | None:
     """The trainer's ``schedule_steps``: None makes each ``fit(max_steps=chunk_end)`` call
     its own cosine horizon (lr_horizon=chunk)."""
     return None if cfg.lr_horizon == "chunk" else cfg.schedule_steps or cfg.max_steps
@@ -292,10 +293,7 @@ def _fit_cnt(
     cfg: PendulumConfig, trainer: CollaborativeTrainer, x_val: torch.Tensor, out: Path, got: dict[str, Any]
 ) -> Any:
     """CNT training.  ``select_by="critic"``: each network at its best mean validation
-    critic (the trainer's rule).  ``select_by="episodes"``: every ``eval_every`` steps
-    each network also flies ``n_val_episodes`` closed-loop episodes in the batched
-    dynamics from reset-like states (a validation seed, not the evaluation seeds), and
-    each network is kept at its best such return; the chosen one has the highest."""
+    critic (the trainer's rule).  ``select_by="episodes"``: see :func:`fit_selecting_by_episodes`."""
     path = out / "checkpoints" / "cnt.pt"
     if cfg.select_by == "critic":
         return trainer.fit(
@@ -307,10 +305,28 @@ def _fit_cnt(
             checkpoint_path=path,
             checkpoint_every=cfg.eval_every * 5,
         )
+    res, got["selection"] = fit_selecting_by_episodes(cfg, trainer, x_val, path)
+    return res
+
+
+def fit_selecting_by_episodes(
+    cfg: PendulumConfig,
+    trainer: CollaborativeTrainer,
+    x_val: torch.Tensor,
+    checkpoint_path: Path | None = None,
+    after_chunk: Callable[[torch.nn.Module], bool] | None = None,
+) -> tuple[Any, dict[str, Any]]:
+    """Train in chunks of ``eval_every`` steps; after each, every network flies
+    ``n_val_episodes`` closed-loop episodes in the batched dynamics from reset-like
+    states (a validation seed, not the evaluation seeds).  Each network is kept at its
+    best such return and the chosen one has the highest.  ``after_chunk(chosen so far)``
+    may stop training early by returning True.  Returns the ``FitResult`` (networks
+    replaced by the kept ones) and the selection record."""
     x0 = task.reset_states(cfg.n_val_episodes, torch.Generator().manual_seed(2_000_003 + cfg.seed))
     best: list[tuple[float, torch.nn.Module | None, int]] = [(-math.inf, None, 0)] * cfg.n_networks
     trace: list[list[float]] = []
     stops = list(range(cfg.eval_every, cfg.max_steps, cfg.eval_every)) + [cfg.max_steps]
+    done: list[int] = []
     for stop in stops:
         res = trainer.fit(
             _sampler(cfg),
@@ -318,11 +334,11 @@ def _fit_cnt(
             val_inputs=x_val,
             eval_every=cfg.eval_every,
             patience=None,
-            checkpoint_path=path,
+            checkpoint_path=checkpoint_path,
             checkpoint_every=cfg.eval_every * 5,
         )
         if res.stop_reason == "interrupted":
-            return res
+            return res, {}
         scores = []
         for i in range(cfg.n_networks):
             net = trainer.ensemble.network(i)
@@ -331,16 +347,19 @@ def _fit_cnt(
             if scores[-1] > best[i][0]:
                 best[i] = (scores[-1], net, trainer.step)
         trace.append(scores)
+        done.append(stop)
+        leader = max(range(cfg.n_networks), key=lambda i: best[i][0])
+        if after_chunk is not None and after_chunk(best[leader][1]):  # type: ignore[arg-type]
+            break
     res.networks = [net for _, net, _ in best if net is not None]
     res.chosen = max(range(cfg.n_networks), key=lambda i: best[i][0])
     res.network = res.networks[res.chosen]
-    got["selection"] = {
-        "steps": stops,
+    return res, {
+        "steps": done,
         "sim_returns": trace,
         "kept_step": [b[2] for b in best],
         "kept_sim_return": [b[0] for b in best],
     }
-    return res
 
 
 def _controllers(
