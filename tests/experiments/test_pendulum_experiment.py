@@ -64,6 +64,8 @@ def test_same_seed_same_rows(tmp_path: Path) -> None:
         ({"apply": 30}, "apply"),
         ({"episodes": (0,)}, "episodes"),
         ({"lr_final": 1.0}, "lr-final"),
+        ({"train_states": "visited", "select_by": "critic"}, "select-by episodes"),
+        ({"train_states": "reset", "mix_fraction": 1.0}, "mix-fraction"),
     ],
 )
 def test_bad_config_fails_before_any_work(tmp_path: Path, override: dict[str, object], message: str) -> None:
@@ -129,3 +131,32 @@ def test_fit_selecting_by_episodes_stops_when_after_chunk_says_so() -> None:
                                              after_chunk=lambda net: seen.append(net) is None)
     assert sel["steps"] == [30] and trainer.step == 30 and len(seen) == 1
     assert res.network is res.networks[res.chosen] and len(res.networks) == 3
+
+
+def test_visited_sampler_mixes_the_given_states_into_each_batch() -> None:
+    import torch
+
+    cfg = exp.config_for("quick", train_states="visited", mix_fraction=0.25)
+    seen = torch.full((5, 3), 7.0)  # no real observation has a 7 in it
+    x = exp._sampler(cfg, seen)(8, torch.Generator().manual_seed(0))
+    assert x.shape == (8, 3) and bool((x[:2] == 7).all()) and bool((x[2:].abs() <= 8).all())
+    assert int((x == 7).all(dim=1).sum()) == 2
+    assert exp._sampler(cfg, None)(8, torch.Generator().manual_seed(0)).shape == (8, 3)  # first chunk
+
+
+def test_reset_sampler_mixes_gymnasium_start_states() -> None:
+    import torch
+
+    from cntrain.tasks import pendulum as task
+
+    cfg = exp.config_for("quick", train_states="reset", mix_fraction=0.5)
+    _, thdot = task.obs_to_state(exp._sampler(cfg)(4000, torch.Generator().manual_seed(0)).double())
+    assert float(thdot[:2000].abs().max()) <= 1.0 and float(thdot[2000:].abs().max()) > 7.0
+
+
+def test_visited_training_states_run_and_are_deterministic(tmp_path: Path) -> None:
+    kw = {**TINY, "episodes": (3,), "methods": ("cnt",), "n_val_episodes": 8, "train_states": "visited"}
+    a = exp.run(exp.config_for("quick", out=tmp_path / "a", **kw))
+    b = exp.run(exp.config_for("quick", out=tmp_path / "b", **kw))
+    c = exp.run(exp.config_for("quick", out=tmp_path / "c", **{**kw, "train_states": "uniform"}))
+    assert a["rows"] == b["rows"] and a["rows"] != c["rows"]

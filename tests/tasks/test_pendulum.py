@@ -124,6 +124,21 @@ def test_simulated_episodes_match_the_real_env() -> None:
     np.testing.assert_allclose(sim.numpy(), real, rtol=1e-3)
 
 
+def test_visited_states_are_the_observations_the_network_was_queried_on() -> None:
+    torch.manual_seed(0)
+    net = pend.make_policy(horizon=10)
+    obs = pend.reset_states(4, torch.Generator().manual_seed(0))
+    returns, seen = pend.visited_states(net, obs, apply=5, steps=20)
+    assert seen.shape == (4, 4, 3)
+    torch.testing.assert_close(seen[:, 0], obs)  # first query: the start
+    torch.testing.assert_close(returns, pend.simulate_episodes(net, obs, apply=5, steps=20))
+    th, thdot = pend.obs_to_state(obs.double())  # second query: after the first 5 planned torques
+    plan = net(obs).double()
+    for k in range(5):
+        th, thdot, _ = pend.step(th, thdot, plan[:, k])
+    torch.testing.assert_close(seen[:, 1], pend.state_to_obs(th, thdot).float())
+
+
 def test_reset_states_follow_gymnasium_reset_ranges() -> None:
     th, w = pend.obs_to_state(pend.reset_states(2000, torch.Generator().manual_seed(0)))
     assert float(w.abs().max()) <= 1.0 and float(th.abs().max()) <= math.pi

@@ -117,7 +117,11 @@ class IKConfig:
 
 BUDGETS: dict[str, dict[str, Any]] = {
     "paper": {},
-    "quick": {"sizes": (200,), "max_steps": 12_000, "ensemble_steps": 2000, "eval_every": 1000},
+    # phi and the ensemble plateau early (phi 71.4 cm at 12k steps, 70.5 at 48k; ensemble 39.5 cm at
+    # 2000 steps per member, 39.3 at 8000: docs/results/ik-quick*, ik-48k), so the quick run gives
+    # them fewer steps than CNT to fit in 3 minutes; the paper budget gives every method max_steps.
+    "quick": {"sizes": (200,), "max_steps": 12_000, "baseline_steps": 6000, "ensemble_steps": 1000,
+              "eval_every": 1000},
 }
 
 

@@ -105,6 +105,13 @@ class PendulumConfig:
     """Steps between validations (mean 25-step critic on held-out states)."""
     train_speed: float = 8.0
     """Training states: th ~ U(-pi, pi), thdot ~ U(-train_speed, train_speed) (8 = the speed limit)."""
+    train_states: Literal["uniform", "visited", "reset"] = "uniform"
+    """uniform: only the box above.  Beyond the paper, a share mix_fraction of each batch from:
+    visited = states where the current networks were queried in closed-loop simulated episodes
+    after the last selection chunk (fresh reset-like starts, not the validation ones; needs
+    select_by=episodes), or reset = gymnasium's start distribution (thdot ~ U(-1, 1))."""
+    mix_fraction: float = 0.5
+    """Share of each batch from the train_states source other than the uniform box."""
     selection: Literal["random", "best", "ensemble"] = "best"
     """Network kept for inference ("chosen"): best on validation, random (paper) or ensemble average."""
     n_val: int = 2000
@@ -194,14 +201,39 @@ def validate(cfg: PendulumConfig) -> None:
         (cfg.schedule_steps is None or cfg.schedule_steps >= 1, "--schedule-steps must be >= 1"),
         (cfg.lr_horizon in ("chunk", "run"), "--lr-horizon must be chunk or run"),
         (0 <= cfg.terminal_steps_to_go <= 200, "--terminal-steps-to-go must be in [0, 200]"),
+        (cfg.train_states in ("uniform", "visited", "reset"), "--train-states: uniform, visited or reset"),
+        (0.0 < cfg.mix_fraction < 1.0, "--mix-fraction must be in (0, 1)"),
+        (cfg.train_states != "visited" or cfg.select_by == "episodes",
+         "--train-states visited needs --select-by episodes (the chunked loop collects the states)"),
     ]
     for ok, msg in checks:
         if not ok:
             raise ValueError(msg)
 
 
-def _sampler(cfg: PendulumConfig) -> Callable[[int, torch.Generator], torch.Tensor]:
-    return lambda b, gen: task.sample_states(b, gen, max_speed=cfg.train_speed)
+def _sampler(cfg: PendulumConfig, visited: torch.Tensor | None = None
+             ) -> Callable[[int, torch.Generator], torch.Tensor]:
+    """Training states ``[B, 3]``: the uniform box, with a share ``mix_fraction`` of
+    each batch from reset-like states (train_states=reset) or, given ``visited: [M, 3]``,
+    drawn with replacement from those (train_states=visited; the first chunk has none)."""
+    def uniform(b: int, gen: torch.Generator) -> torch.Tensor:
+        return task.sample_states(b, gen, max_speed=cfg.train_speed)
+
+    if cfg.train_states == "reset":
+        def extra(k: int, gen: torch.Generator) -> torch.Tensor:
+            return task.reset_states(k, gen)
+    elif cfg.train_states == "visited" and visited is not None:
+        seen = visited
+
+        def extra(k: int, gen: torch.Generator) -> torch.Tensor:
+            return seen[torch.randint(len(seen), (k,), generator=gen)]
+    else:
+        return uniform
+
+    def mixed(b: int, gen: torch.Generator) -> torch.Tensor:
+        k = round(b * cfg.mix_fraction)
+        return torch.cat([extra(k, gen), uniform(b - k, gen)])
+    return mixed
 
 
 def _train(cfg: PendulumConfig, out: Path, dp: DPController | None) -> dict[str, Any]:
@@ -327,9 +359,11 @@ def fit_selecting_by_episodes(
     trace: list[list[float]] = []
     stops = list(range(cfg.eval_every, cfg.max_steps, cfg.eval_every)) + [cfg.max_steps]
     done: list[int] = []
+    starts = torch.Generator().manual_seed(3_000_003 + cfg.seed)  # visited-state rollouts
+    visited: torch.Tensor | None = None  # [M, 3] with train_states=visited
     for stop in stops:
         res = trainer.fit(
-            _sampler(cfg),
+            _sampler(cfg, visited),
             max_steps=stop,
             val_inputs=x_val,
             eval_every=cfg.eval_every,
@@ -339,13 +373,17 @@ def fit_selecting_by_episodes(
         )
         if res.stop_reason == "interrupted":
             return res, {}
-        scores = []
+        scores, flying = [], []
         for i in range(cfg.n_networks):
             net = trainer.ensemble.network(i)
             flown = torch.nn.Sequential(net, task.bound_torques()) if cfg.rank_on == "raw" else net
+            flying.append(flown)
             scores.append(float(task.simulate_episodes(flown, x0, cfg.apply).mean()))
             if scores[-1] > best[i][0]:
                 best[i] = (scores[-1], net, trainer.step)
+        if cfg.train_states == "visited":
+            x_roll = task.reset_states(cfg.n_val_episodes, starts)
+            visited = torch.cat([task.visited_states(f, x_roll, cfg.apply)[1].reshape(-1, 3) for f in flying])
         trace.append(scores)
         done.append(stop)
         leader = max(range(cfg.n_networks), key=lambda i: best[i][0])

@@ -27,7 +27,7 @@ from torch import Tensor
 
 __all__ = ["PendulumDynamics", "angle_normalize", "obs_to_state", "state_to_obs", "step", "rollout",
            "make_critic", "sample_states", "Planner", "run_episodes", "network_planner", "summarize",
-           "make_policy", "bound_torques", "reset_states", "simulate_episodes"]
+           "make_policy", "bound_torques", "reset_states", "simulate_episodes", "visited_states"]
 
 
 @dataclass(frozen=True)
@@ -216,11 +216,22 @@ def simulate_episodes(net: torch.nn.Module, obs: Tensor, apply: int = 5, steps: 
     """Closed-loop episodes in the batched dynamics (the real env's twin, tested
     against it): from ``obs: [B, 3]`` query ``net`` every ``apply`` steps and apply
     the first ``apply`` torques; returns the episode returns ``[B]``."""
+    return visited_states(net, obs, apply, steps, dyn)[0]
+
+
+@torch.no_grad()
+def visited_states(net: torch.nn.Module, obs: Tensor, apply: int = 5, steps: int = 200,
+                   dyn: PendulumDynamics = PendulumDynamics()) -> tuple[Tensor, Tensor]:
+    """The episodes of :func:`simulate_episodes`, also returning where ``net`` was
+    queried: ``(returns [B], observations [B, steps // apply, 3])``."""
     th, thdot = obs_to_state(obs.double())
     total = torch.zeros_like(th)
+    seen = []
     for _ in range(steps // apply):
-        plan = net(state_to_obs(th, thdot).float()).double()
+        x = state_to_obs(th, thdot).float()
+        seen.append(x)
+        plan = net(x).double()
         for k in range(apply):
             th, thdot, r = step(th, thdot, plan[:, k], dyn)
             total = total + r
-    return total
+    return total, torch.stack(seen, dim=1)
