@@ -52,6 +52,15 @@ def test_hand_computed_n3_middle_and_reflection() -> None:
     assert cnt_losses(y, s).tolist() == pytest.approx([1.5, 0.0, 3.0])
 
 
+def test_hand_computed_squared_distance() -> None:
+    y = torch.tensor([[[0.0, 0.0]], [[1.0, 2.0]], [[3.0, 3.0]]])  # as above: net1 > net0 > net2
+    s = torch.tensor([[0.5], [0.9], [0.1]])
+    # net0 -> (1, 2): (1 + 4) / 2; net2 -> (-1, 1): (16 + 4) / 2; the best gets nothing
+    assert cnt_losses(y, s, "l2").tolist() == pytest.approx([2.5, 0.0, 10.0])
+    with pytest.raises(ValueError, match="distance"):
+        cnt_losses(y, s, "huber")  # type: ignore[arg-type]
+
+
 def test_hand_computed_n4_chain() -> None:
     y = torch.tensor([[[4.0]], [[3.0]], [[2.0]], [[1.0]]])
     s = torch.tensor([[4.0], [3.0], [2.0], [1.0]])

@@ -87,6 +87,18 @@ def test_resume_is_bit_identical(tmp_path: Path, data: str) -> None:
     assert resumed.history.val_score == done.history.val_score
 
 
+def test_distance_is_a_setting_checked_on_restore(tmp_path: Path) -> None:
+    fit = dict(val_inputs=X_VAL, eval_every=100, patience=None)
+    l1, l2 = make(), make(distance="l2")
+    a, b = l1.fit(sampler, max_steps=100, **fit), l2.fit(sampler, max_steps=100, **fit)
+    assert a.history.train_loss != b.history.train_loss
+    l2.save(tmp_path / "l2.pt")
+    with pytest.raises(ValueError, match="distance"):
+        make().restore(tmp_path / "l2.pt")
+    with pytest.raises(ValueError, match="distance"):
+        make(distance="huber")  # type: ignore[arg-type]
+
+
 def test_save_load_roundtrip(tmp_path: Path) -> None:
     t = make(selection="best")
     result = t.fit(sampler, max_steps=200, val_inputs=X_VAL, eval_every=100)

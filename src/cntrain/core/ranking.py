@@ -27,10 +27,16 @@ output.
 
 from __future__ import annotations
 
+from typing import Literal
+
 import torch
 from torch import Tensor
 
-__all__ = ["rank_order", "ranks", "cnt_targets", "cnt_losses"]
+__all__ = ["rank_order", "ranks", "cnt_targets", "cnt_losses", "Distance"]
+
+Distance = Literal["l1", "l2"]
+"""Per-sample distance to the target: l1 = mean absolute difference (Eq. 1, the paper);
+l2 = mean squared difference (beyond the paper: the pull shrinks as the networks agree)."""
 
 
 def _check(y: Tensor, scores: Tensor) -> None:
@@ -89,12 +95,16 @@ def cnt_targets(y: Tensor, scores: Tensor) -> tuple[Tensor, Tensor]:
     return targets, active
 
 
-def cnt_losses(y: Tensor, scores: Tensor) -> Tensor:
+def cnt_losses(y: Tensor, scores: Tensor, distance: Distance = "l1") -> Tensor:
     """Per-network CNT losses (Eq. 1-3): ``y: [N, B, D]``, ``scores: [N, B] -> [N]``.
 
-    ``loss[n] = mean_b( active[n, b] * mean_d |y[n, b, d] - target[n, b, d]| )``.
+    ``loss[n] = mean_b( active[n, b] * mean_d |y[n, b, d] - target[n, b, d]| )`` (Eq. 1);
+    ``distance="l2"`` squares the difference instead (beyond the paper).
     Differentiable w.r.t. ``y`` only; ``loss[n]`` depends on ``y[n]`` alone.
     """
+    if distance not in ("l1", "l2"):
+        raise ValueError(f"distance must be 'l1' (paper, Eq. 1) or 'l2', got {distance!r}")
     targets, active = cnt_targets(y, scores)
-    per_sample = (y - targets).abs().mean(dim=-1)  # [N, B]
+    diff = y - targets
+    per_sample = (diff.abs() if distance == "l1" else diff.square()).mean(dim=-1)  # [N, B]
     return (per_sample * active).mean(dim=1)

@@ -34,7 +34,7 @@ from tqdm.auto import tqdm
 from .checkpoint import FORMAT, VERSION, atomic_save, read_checkpoint
 from .critic import NonFinite, call_critic
 from .ensemble import Backend, EnsembleAverage, StackedEnsemble
-from .ranking import cnt_losses
+from .ranking import Distance, cnt_losses
 from .state import FitResult, History, TrainState
 
 __all__ = ["CollaborativeTrainer", "FitResult", "History", "Sampler", "TrainState", "lr_at"]
@@ -83,6 +83,7 @@ class CollaborativeTrainer:
             an IK task's kinematic chain), never used in training.
         quiet: no progress bar.
         device: torch device for networks and inputs.
+        distance: l1 (Eq. 1, paper) or l2 (squared differences, beyond the paper).
     """
 
     def __init__(
@@ -93,6 +94,7 @@ class CollaborativeTrainer:
         selection: Selection = "random", collapse_fraction: float = 0.5,
         log_dir: str | Path | None = None, quiet: bool = False,
         device: str | torch.device = "cpu", task: dict[str, Any] | None = None,
+        distance: Distance = "l1",
     ) -> None:
         if not isinstance(n_networks, int) or n_networks < 2:
             raise ValueError(f"n_networks must be an integer >= 2 (paper: 3), got {n_networks!r}")
@@ -112,12 +114,15 @@ class CollaborativeTrainer:
             raise ValueError(f"nonfinite must be 'raise' or 'worst', got {nonfinite!r}")
         if selection not in ("random", "best", "ensemble"):
             raise ValueError(f"selection must be random|best|ensemble, got {selection!r}")
+        if distance not in ("l1", "l2"):
+            raise ValueError(f"distance must be 'l1' (paper, Eq. 1) or 'l2', got {distance!r}")
         if not callable(critic):
             raise ValueError("critic must be callable: critic(x [B, in], y [N, B, out]) -> [N, B]")
         self.critic, self.n, self.lr, self.batch_size, self.seed = critic, n_networks, lr, batch_size, seed
         self.lr_schedule, self.lr_final, self.warmup = lr_schedule, lr_final, warmup_steps
         self.schedule_steps = schedule_steps
         self.nonfinite, self.selection, self.collapse_fraction = nonfinite, selection, collapse_fraction
+        self.distance = distance
         self.log_dir, self.quiet, self.device = log_dir, quiet, torch.device(device)
         self.task = task
         with torch.random.fork_rng(devices=[]):
@@ -166,7 +171,7 @@ class CollaborativeTrainer:
         y = self.ensemble(x)  # [N, B, out]
         scores, n_bad = call_critic(self.critic, x, y, self.nonfinite)  # [N, B]
         st.nonfinite_count += n_bad
-        losses = cnt_losses(y.flatten(2), scores)  # [N]
+        losses = cnt_losses(y.flatten(2), scores, self.distance)  # [N]
         self.opt.zero_grad(set_to_none=True)
         losses.sum().backward()
         self.opt.step()
@@ -325,7 +330,8 @@ class CollaborativeTrainer:
                 "backend": self.ensemble.backend, "lr_schedule": self.lr_schedule,
                 "lr_final": self.lr_final, "warmup_steps": self.warmup,
                 "schedule_steps": self.schedule_steps, "nonfinite": self.nonfinite,
-                "selection": self.selection, "collapse_fraction": self.collapse_fraction}
+                "selection": self.selection, "collapse_fraction": self.collapse_fraction,
+                "distance": self.distance}
 
     def save(self, path: str | Path) -> None:
         """Write the whole training state atomically (resumable with :meth:`restore`)."""
@@ -356,7 +362,7 @@ class CollaborativeTrainer:
         have been built with the same model factory and settings; ``fit`` then
         continues exactly where the saved run stopped."""
         ck = read_checkpoint(path)
-        mine, theirs = self.config(), ck["config"]
+        mine, theirs = self.config(), {"distance": "l1", **ck["config"]}  # older checkpoints: Eq. 1
         diff = {k: (theirs.get(k), v) for k, v in mine.items() if theirs.get(k) != v}
         if diff:
             raise ValueError(f"checkpoint {str(path)!r} was made with other settings "

@@ -97,6 +97,8 @@ class IKConfig:
     """Steps between validations (curves, best-parameter tracking)."""
     rank_on: Literal["bounded", "raw"] = "bounded"
     """Eq. 1-3 on the joint angles inside the limits (bounded) or on the pre-tanh outputs (raw)."""
+    distance: Literal["l1", "l2"] = "l1"
+    """Eq. 1's per-sample distance: l1 (paper) or l2 (squared, beyond the paper)."""
     selection: Literal["random", "best", "ensemble"] = "random"
     """CNT network kept for inference: random (paper), best (validation) or average."""
     ensemble_joint: int = 0
@@ -183,6 +185,7 @@ def run_size(cfg: IKConfig, chain: KinematicChain, width: int, x_val: Tensor, x_
         trainer = CollaborativeTrainer(
             lambda: task.make_network(chain, hidden, bounded=not raw), task.ik_critic(chain, bounded=not raw),
             n_networks=cfg.n_networks, seed=cfg.seed, selection=cfg.selection, quiet=cfg.quiet,
+            distance=cfg.distance,
             log_dir=out / "tb" / f"cnt@{width}", task={"kind": "ik", "chain": chain.to_dict(), "raw": raw},
             **sched)
         res = trainer.fit(sample, max_steps=cfg.max_steps, val_inputs=x_val, eval_every=cfg.eval_every,
@@ -244,7 +247,8 @@ def _table(rows: dict[str, dict[str, Any]], cfg: IKConfig, jac: JacobianResult, 
         f"{cfg.ensemble_steps or cfg.baseline_steps or cfg.max_steps} per member; batch {cfg.batch_size}, "
         f"Adam {cfg.lr:g} {cfg.lr_schedule}"
         + (f" -> {cfg.lr_final:g}" if cfg.lr_schedule == "cosine" else "")
-        + f", Eq. 1-3 on {cfg.rank_on} outputs.",
+        + f", Eq. 1-3 on {cfg.rank_on} outputs"
+        + (" with squared distances (l2)." if cfg.distance == "l2" else "."),
         "Wall seconds per method: " + "; ".join(
             f"[{w}] " + ", ".join(f"{m} {s:.0f}" for m, s in infos[w]["wall_s"].items()) for w in cfg.sizes)
         + f"; total {wall:.0f} s.",
