@@ -24,6 +24,7 @@ from typing import Literal, cast
 import numpy as np
 import torch
 from torch import Tensor, nn
+from torch.nn import functional as F
 
 from ..nets import Affine, mlp
 from .drum_plant import DrumConfig, PlantParams, StickState, commands_to_ms, simulate
@@ -57,7 +58,19 @@ def _kernels(n_bins: int, bin_ms: int, length: int, sigma: float) -> tuple[Tenso
     centres = torch.arange(n_bins, dtype=torch.float32) * bin_ms + (bin_ms - 1) / 2
     bumps = torch.exp(-((t - centres[:, None]) ** 2) / (2 * sigma**2))
     smooth = torch.exp(-((t[:, None] - t[None, :]) ** 2) / (2 * sigma**2))
-    return bumps, smooth
+    return _flush_subnormal(bumps), _flush_subnormal(smooth)
+
+
+def _flush_subnormal(kernel: Tensor) -> Tensor:
+    """Kernel values below the smallest normal float (the far tails, < 1.2e-38) set to 0:
+    no visible change in any score, but subnormal operands make the products ~10x slower."""
+    return torch.where(kernel < torch.finfo(kernel.dtype).tiny, 0.0, kernel)
+
+
+def _smooth(produced: Tensor, smooth: Tensor) -> Tensor:
+    """``produced @ smooth`` (``[M, T] @ [T, T]``), accumulated in float64: a faint train
+    times the kernel's far tails makes subnormal float32 products, which are ~5x slower."""
+    return (produced.double() @ smooth.double()).to(produced.dtype)
 
 
 def train_cosine(target_bins: Tensor, produced: Tensor, cfg: DrumConfig, sigma: float,
@@ -70,7 +83,7 @@ def train_cosine(target_bins: Tensor, produced: Tensor, cfg: DrumConfig, sigma: 
     times the target's, so a faint train of the right shape scores ``amplitude / floor``,
     not 1; windows without targets then score ``1 - min(1, |produced| / (floor |bump|))``."""
     bumps, smooth = _kernels(target_bins.shape[-1], cfg.bin_ms, produced.shape[-1], float(sigma))
-    target, made = target_bins.to(produced.dtype) @ bumps, produced @ smooth
+    target, made = target_bins.to(produced.dtype) @ bumps, _smooth(produced, smooth)
     if floor is None:
         return _cos(target, made)
     nt, nm = target.norm(dim=-1), made.norm(dim=-1)
@@ -225,10 +238,16 @@ class ConvPolicy(nn.Module):
     (``phi``, ``omega``, and both times a decay over the bins); same-padded convolutions of
     ``kernel`` bins (``channels`` wide) give ``bin_ms / hold_ms`` commands per bin, of which
     the first 40 are kept: ``x: [B, 32] -> [B, 40]``, ``command_scale * tanh`` bounded.
-    Weights are shared over time, so "strike so many ms before a target" is learnt once."""
+    Weights are shared over time, so "strike so many ms before a target" is learnt once.
+
+    Only the positions the kept commands depend on are computed (the last layers need
+    fewer of the 30 bins than the first): the same function as running every same-padded
+    convolution over all 30 bins and cropping at the end, at about 3/4 of the cost."""
 
     def __init__(self, cfg: DrumConfig, channels: Sequence[int] = (48, 48), kernel: int = 9) -> None:
         super().__init__()
+        if kernel % 2 != 1:
+            raise ValueError(f"kernel must be odd (same padding), got {kernel}")
         self.cfg = cfg
         layers: list[nn.Module] = []
         width = 5
@@ -240,13 +259,34 @@ class ConvPolicy(nn.Module):
         self.body = nn.Sequential(*layers)
         n = cfg.n_bins + cfg.n_lookahead_bins
         self.register_buffer("decay", torch.exp(-torch.arange(n, dtype=torch.float32) / 4.0))
+        self.needs = self._needed_positions(-(-cfg.n_commands // self.per_bin))
+
+    def _needed_positions(self, n_out: int) -> list[int]:
+        """Per layer of ``body``, how many leading output positions are needed so that the
+        last layer's first ``n_out`` are exact (a same-padded kernel of half-width h needs
+        h more positions of its input than of its output)."""
+        needs: list[int] = []
+        need = n_out
+        for layer in reversed(self.body):
+            needs.append(need)
+            if isinstance(layer, nn.Conv1d):
+                need += layer.kernel_size[0] // 2
+        return needs[::-1]
 
     def forward(self, x: Tensor) -> Tensor:
         bins = x[..., 2:]  # [B, 30]
         phi, omega = x[..., :1].expand_as(bins), x[..., 1:2].expand_as(bins)
         decay = cast(Tensor, self.decay).expand_as(bins)
-        seq = torch.stack([bins, phi, omega, phi * decay, omega * decay], dim=-2)  # [B, 5, 30]
-        out = self.body(seq).transpose(-1, -2).flatten(-2)[..., : self.cfg.n_commands]  # [B, 40]
+        h = torch.stack([bins, phi, omega, phi * decay, omega * decay], dim=-2)  # [B, 5, 30]
+        for layer, need in zip(self.body, self.needs, strict=True):
+            if isinstance(layer, nn.Conv1d):  # same padding on the left, crop on the right
+                half = layer.kernel_size[0] // 2
+                h = h[..., : need + half]
+                h = F.pad(h, (half, need + half - h.shape[-1]))
+                h = F.conv1d(h, layer.weight, layer.bias)  # [B, C, need]
+            else:
+                h = layer(h)
+        out = h.transpose(-1, -2).flatten(-2)[..., : self.cfg.n_commands]  # [B, 40]
         return self.cfg.command_scale * torch.tanh(out)
 
 

@@ -16,6 +16,14 @@ documented model (spec: ``shared/reference/drum.md``), simulated at 1 ms:
 Every constant lives in :class:`DrumConfig`; :class:`PlantParams` holds the physical ones
 that the "real world" stand-in perturbs.  All functions are batched over ``M`` sticks
 (``M = N * B`` in the critic).
+
+Two implementations of the same 1 ms step: :func:`simulate_loop`, the reference (a
+Python loop of batched torch operations, one iteration per ms, differentiable in ``phi``
+and ``omega`` between events), and a compiled kernel (numba, already a dependency of
+librosa) that runs the same float32 arithmetic stick by stick.  :func:`simulate` takes
+the kernel whenever it can (CPU float32 tensors, no gradient wanted) and the loop
+otherwise; they agree to float32 rounding (tested on random commands with contacts,
+rebounds, the upper stop and a delay).
 """
 
 from __future__ import annotations
@@ -23,10 +31,12 @@ from __future__ import annotations
 import dataclasses
 from dataclasses import dataclass
 
+import numba
+import numpy as np
 import torch
 from torch import Tensor
 
-__all__ = ["DrumConfig", "PlantParams", "StickState", "Trace", "commands_to_ms", "simulate"]
+__all__ = ["DrumConfig", "PlantParams", "StickState", "Trace", "commands_to_ms", "simulate", "simulate_loop"]
 
 
 @dataclass(frozen=True)
@@ -127,16 +137,91 @@ def commands_to_ms(u: Tensor, cfg: DrumConfig) -> Tensor:
     return u.repeat_interleave(cfg.hold_ms // cfg.dt_ms, dim=-1)
 
 
-def simulate(state: StickState, u_ms: Tensor, cfg: DrumConfig, params: PlantParams | None = None) -> Trace:
-    """Run the plant over ``u_ms: [M, T]`` (one command per ms, e.g. from
-    :func:`commands_to_ms`) from ``state`` (not modified).  With ``params.delay_ms = d``
-    the motor sees ``state.pending`` first, and the last ``d`` commands stay pending."""
-    p = params or cfg.plant
+def _applied(state: StickState, u_ms: Tensor, p: PlantParams) -> Tensor:
+    """The commands the motor sees, ``[M, delay_ms + T]``: the pending ones first, all clipped."""
     d = p.delay_ms
     if state.pending.shape[-1] != d:
         raise ValueError(f"state holds {state.pending.shape[-1]} pending commands, the plant delays {d} ms")
     applied = torch.cat([state.pending, u_ms], dim=-1) if d else u_ms
-    applied = applied.clamp(-p.u_max, p.u_max)
+    return applied.clamp(-p.u_max, p.u_max)
+
+
+def _final(state: StickState, applied: Tensor, phi: Tensor, omega: Tensor, steps: int,
+           p: PlantParams) -> StickState:
+    """The state after ``steps`` ms: the last ``delay_ms`` applied commands stay pending."""
+    pending = applied[:, steps:] if p.delay_ms else state.pending
+    return StickState(phi, omega, pending.clone())
+
+
+def simulate(state: StickState, u_ms: Tensor, cfg: DrumConfig, params: PlantParams | None = None) -> Trace:
+    """Run the plant over ``u_ms: [M, T]`` (one command per ms, e.g. from
+    :func:`commands_to_ms`) from ``state`` (not modified).  With ``params.delay_ms = d``
+    the motor sees ``state.pending`` first, and the last ``d`` commands stay pending.
+
+    Uses the compiled kernel for CPU float32 tensors when no gradient is wanted, else
+    :func:`simulate_loop` (same step, same results to float32 rounding)."""
+    tensors = (state.phi, state.omega, state.pending, u_ms)
+    wants_grad = torch.is_grad_enabled() and any(t.requires_grad for t in tensors)
+    if wants_grad or any(t.device.type != "cpu" or t.dtype != torch.float32 for t in tensors):
+        return simulate_loop(state, u_ms, cfg, params)
+    p = params or cfg.plant
+    applied = _applied(state, u_ms, p)  # [M, d + T]
+    m, steps = u_ms.shape
+    phis, omegas, louds = torch.empty(m, steps), torch.empty(m, steps), torch.empty(m, steps)
+    f32 = np.float32
+    _plant_kernel(_array(state.phi), _array(state.omega), _array(applied),
+                  f32(cfg.dt_ms / 1000.0 / p.tau_s), f32(cfg.dt_ms / 1000.0), f32(cfg.phi_max),
+                  f32(cfg.min_onset_speed), f32(p.restitution), phis.numpy(), omegas.numpy(), louds.numpy())
+    if steps:
+        phi, omega = phis[:, -1].clone(), omegas[:, -1].clone()
+    else:
+        phi, omega = state.phi.clamp(min=0.0), state.omega.clone()
+    return Trace(phis, omegas, louds, _final(state, applied, phi, omega, steps, p))
+
+
+def _array(t: Tensor) -> np.ndarray:
+    """A contiguous numpy view (or copy) of a CPU tensor, for the kernel."""
+    return t.detach().contiguous().numpy()
+
+
+@numba.njit(cache=True, nogil=True)
+def _plant_kernel(phi0: np.ndarray, omega0: np.ndarray, applied: np.ndarray, a: np.float32, dt: np.float32,
+                  phi_max: np.float32, min_speed: np.float32, restitution: np.float32, phis: np.ndarray,
+                  omegas: np.ndarray, louds: np.ndarray) -> None:
+    """The 1 ms step of :func:`simulate_loop`, stick by stick, in float32 (spec: plant).
+
+    ``phi0, omega0: [M]``; ``applied: [M, T]`` clipped commands as the motor sees them;
+    writes ``phis, omegas, louds: [M, T]`` (the state after each ms, loudness at onsets)."""
+    zero = np.float32(0.0)
+    m, steps = phis.shape
+    for i in range(m):
+        phi = max(phi0[i], zero)  # phi >= 0: below 0 means contact
+        omega = omega0[i]
+        for t in range(steps):
+            omega = omega + a * (applied[i, t] - omega)  # motor velocity loop
+            phi = phi + dt * omega  # semi-implicit Euler
+            if phi > phi_max:  # upper stop
+                phi = phi_max
+                omega = min(omega, zero)
+            loud = zero
+            if phi < zero:  # contact, only reachable moving down
+                v = -omega
+                if v >= min_speed:
+                    loud = v
+                omega = restitution * v
+                phi = zero
+            phis[i, t] = phi
+            omegas[i, t] = omega
+            louds[i, t] = loud
+
+
+def simulate_loop(state: StickState, u_ms: Tensor, cfg: DrumConfig,
+                  params: PlantParams | None = None) -> Trace:
+    """The reference implementation of :func:`simulate`: a loop over the ms, each a few
+    batched torch operations on all ``M`` sticks (any device and dtype; differentiable
+    in the state between events)."""
+    p = params or cfg.plant
+    applied = _applied(state, u_ms, p)
     dt = cfg.dt_ms / 1000.0
     a = dt / p.tau_s
     m, steps = u_ms.shape
@@ -158,6 +243,4 @@ def simulate(state: StickState, u_ms: Tensor, cfg: DrumConfig, params: PlantPara
             phi.clamp_(min=0.0)
         phis[:, t] = phi
         omegas[:, t] = omega
-    pending = applied[:, steps:] if d else state.pending
-    final = StickState(phi, omega, pending.clone())
-    return Trace(phis, omegas, louds, final)
+    return Trace(phis, omegas, louds, _final(state, applied, phi, omega, steps, p))
