@@ -37,12 +37,18 @@ def main() -> None:
     ap.add_argument("--batch", type=int, default=256)
     ap.add_argument("--channels", type=int, nargs="+", default=[48, 48])
     ap.add_argument("--repeats", type=int, default=30)
+    ap.add_argument("--precision", default=None, help="bfloat16 | float32 (newer commits only)")
     args = ap.parse_args()
     torch.manual_seed(0)
     cfg = DrumConfig()
     pool = material.training_windows(32, cfg, seed=1000)
     critic = task.make_critic(cfg, "dense")
-    trainer = CollaborativeTrainer(lambda: task.make_network(cfg, tuple(args.channels), "conv"), critic,
+    extra = {} if args.precision is None else {"precision": args.precision}
+
+    def network() -> torch.nn.Module:
+        return task.make_network(cfg, tuple(args.channels), "conv", **extra)
+
+    trainer = CollaborativeTrainer(network, critic,
                                    n_networks=3, lr=3e-3, batch_size=args.batch, backend="loop",
                                    lr_schedule="cosine", lr_final=1.5e-4, schedule_steps=10_000, quiet=True)
     x = trainer._batch(pool)
@@ -53,6 +59,7 @@ def main() -> None:
     u = torch.cat([commands_to_ms(y.reshape(n * b, k), cfg), torch.zeros(n * b, 50)], -1)
     out = {
         "threads": torch.get_num_threads(), "batch": args.batch, "channels": args.channels,
+        "precision": args.precision or "float32",
         "step": timed(lambda: trainer._step(trainer._batch(pool), 10_000), args.repeats),
         "forward": timed(lambda: trainer.ensemble(x), args.repeats),
         "critic": timed(lambda: critic(x, y), args.repeats),

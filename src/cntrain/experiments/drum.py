@@ -29,7 +29,7 @@ from ..core.trainer import CollaborativeTrainer
 from ..tasks import drum as task
 from ..tasks import drum_material as material
 from ..tasks import drum_real as real
-from ..tasks.drum import CriticKind
+from ..tasks.drum import CriticKind, Precision
 from ..tasks.drum_plant import DrumConfig
 from .common import RunOptions, output_folder, plot_curves, preset, require, training_checks, write_json
 from .drum_report import PAPER, plot_performance, table
@@ -51,6 +51,11 @@ class DrumExperimentConfig(RunOptions):
     """conv: time-convolutional policy (weights shared over time); mlp: 32 -> hidden -> 40."""
     hidden: tuple[int, ...] = (48, 48)
     """Channels (conv) or hidden widths (mlp)."""
+    kernel: int = 9
+    """Width (bins, odd) of the conv policy's kernels."""
+    precision: Precision = "float32"
+    """Arithmetic of the conv policy's convolutions: float32 | bfloat16 (faster where the CPU
+    has bfloat16 matrix units; weights and optimiser stay float32)."""
     critic: CriticKind = "dense"
     """Training critic: plain | wide | soft | dense (see cntrain.tasks.drum.make_critic)."""
     soft_weight: float = 0.5
@@ -120,6 +125,8 @@ def validate(cfg: DrumExperimentConfig) -> None:
         (min(cfg.n_train_rhythms, cfg.n_val_rhythms, cfg.n_test_random + cfg.n_test_metric) >= 1,
          "--n-train-rhythms, --n-val-rhythms and the test sets need at least one rhythm"),
         (cfg.critic in ("plain", "wide", "soft", "dense"), "--critic must be plain|wide|soft|dense"),
+        (cfg.kernel >= 1 and cfg.kernel % 2 == 1, "--kernel must be an odd number of bins"),
+        (cfg.precision in ("float32", "bfloat16"), "--precision must be float32|bfloat16"),
         (cfg.replay_rounds >= 0 and cfg.n_replay_rhythms >= 1, "--replay-rounds must be >= 0, "
          "--n-replay-rhythms >= 1"),
         (cfg.test_duration_ms >= 1000 and cfg.test_duration_ms % cfg.task.window_ms == 0,
@@ -201,7 +208,10 @@ def _run(cfg: DrumExperimentConfig, t0: float) -> dict[str, Any]:
     val = material.training_windows(cfg.n_val_rhythms, tcfg, seed=2000 + cfg.seed)
     critic = task.make_critic(tcfg, cfg.critic, soft_weight=cfg.soft_weight, count_penalty=cfg.count_penalty,
                               continuation_ms=cfg.continuation_ms, wide_weight=cfg.wide_weight)
-    trainer = CollaborativeTrainer(lambda: task.make_network(tcfg, cfg.hidden, cfg.network), critic,
+    def network() -> nn.Module:
+        return task.make_network(tcfg, cfg.hidden, cfg.network, cfg.kernel, cfg.precision)
+
+    trainer = CollaborativeTrainer(network, critic,
                                    n_networks=cfg.n_networks, lr=cfg.lr, batch_size=cfg.batch_size,
                                    seed=cfg.seed,
                                    backend="loop" if cfg.network == "conv" else "auto", lr_schedule="cosine",

@@ -29,10 +29,11 @@ from torch.nn import functional as F
 from ..nets import Affine, mlp
 from .drum_plant import DrumConfig, PlantParams, StickState, commands_to_ms, simulate
 
-__all__ = ["CriticKind", "Policy", "Playback", "window_inputs", "train_cosine",
+__all__ = ["CriticKind", "Precision", "Policy", "Playback", "window_inputs", "train_cosine",
            "make_critic", "strict_cosine", "timing_error_ms", "play", "make_network"]
 
 CriticKind = Literal["plain", "wide", "soft", "dense"]
+Precision = Literal["float32", "bfloat16"]
 Policy = Callable[[Tensor], Tensor]  # x: [B, n_inputs] -> commands [B, n_commands]
 
 
@@ -240,15 +241,22 @@ class ConvPolicy(nn.Module):
     the first 40 are kept: ``x: [B, 32] -> [B, 40]``, ``command_scale * tanh`` bounded.
     Weights are shared over time, so "strike so many ms before a target" is learnt once.
 
+    ``precision="bfloat16"`` runs the convolutions in bfloat16 (float32 weights, optimiser
+    and everything after the last layer; about 2x faster on CPUs with bfloat16 matrix
+    units, slower on others).
+
     Only the positions the kept commands depend on are computed (the last layers need
     fewer of the 30 bins than the first): the same function as running every same-padded
     convolution over all 30 bins and cropping at the end, at about 3/4 of the cost."""
 
-    def __init__(self, cfg: DrumConfig, channels: Sequence[int] = (48, 48), kernel: int = 9) -> None:
+    def __init__(self, cfg: DrumConfig, channels: Sequence[int] = (48, 48), kernel: int = 9,
+                 precision: Precision = "float32") -> None:
         super().__init__()
         if kernel % 2 != 1:
             raise ValueError(f"kernel must be odd (same padding), got {kernel}")
-        self.cfg = cfg
+        if precision not in ("float32", "bfloat16"):
+            raise ValueError(f"precision must be float32|bfloat16, got {precision!r}")
+        self.cfg, self.precision = cfg, precision
         layers: list[nn.Module] = []
         width = 5
         for c in channels:
@@ -278,21 +286,24 @@ class ConvPolicy(nn.Module):
         phi, omega = x[..., :1].expand_as(bins), x[..., 1:2].expand_as(bins)
         decay = cast(Tensor, self.decay).expand_as(bins)
         h = torch.stack([bins, phi, omega, phi * decay, omega * decay], dim=-2)  # [B, 5, 30]
-        for layer, need in zip(self.body, self.needs, strict=True):
-            if isinstance(layer, nn.Conv1d):  # same padding on the left, crop on the right
-                half = layer.kernel_size[0] // 2
-                h = h[..., : need + half]
-                h = F.pad(h, (half, need + half - h.shape[-1]))
-                h = F.conv1d(h, layer.weight, layer.bias)  # [B, C, need]
-            else:
-                h = layer(h)
-        out = h.transpose(-1, -2).flatten(-2)[..., : self.cfg.n_commands]  # [B, 40]
+        with torch.autocast(h.device.type, dtype=torch.bfloat16, enabled=self.precision == "bfloat16"):
+            for layer, need in zip(self.body, self.needs, strict=True):
+                if isinstance(layer, nn.Conv1d):  # same padding on the left, crop on the right
+                    half = layer.kernel_size[0] // 2
+                    h = h[..., : need + half]
+                    h = F.pad(h, (half, need + half - h.shape[-1]))
+                    h = F.conv1d(h, layer.weight, layer.bias)  # [B, C, need]
+                else:
+                    h = layer(h)
+        out = h.float().transpose(-1, -2).flatten(-2)[..., : self.cfg.n_commands]  # [B, 40]
         return self.cfg.command_scale * torch.tanh(out)
 
 
-def make_network(cfg: DrumConfig, hidden: Sequence[int] = (256, 256), kind: str = "mlp") -> nn.Module:
+def make_network(cfg: DrumConfig, hidden: Sequence[int] = (256, 256), kind: str = "mlp",
+                 kernel: int = 9, precision: Precision = "float32") -> nn.Module:
     """``kind="mlp"``: ``32 -> ReLU MLP -> 40``, then ``command_scale * tanh`` (commands in
-    rad/s); ``kind="conv"``: :class:`ConvPolicy` with ``hidden`` channels."""
+    rad/s); ``kind="conv"``: :class:`ConvPolicy` with ``hidden`` channels, ``kernel`` bins
+    wide, convolutions in ``precision``."""
     if kind == "conv":
-        return ConvPolicy(cfg, hidden)
+        return ConvPolicy(cfg, hidden, kernel, precision)
     return nn.Sequential(*mlp(cfg.n_inputs, hidden, cfg.n_commands), nn.Tanh(), Affine(cfg.command_scale))
