@@ -1,13 +1,16 @@
 """The drum task's fast paths against their references: the compiled plant kernel against
 the torch loop, the cropped convolutional policy against full same-padded convolutions,
-and the critic's kernels (subnormal tails flushed) against the exact ones."""
+the critic's kernels (subnormal tails flushed) against the exact ones, and the compiled
+stroke controller against its torch version."""
 
 import dataclasses
 
 import pytest
 import torch
 
+from cntrain.baselines.stroke import StrokeController
 from cntrain.tasks import drum
+from cntrain.tasks.drum_material import StrokeModel, random_rhythms, to_grid
 from cntrain.tasks.drum_plant import DrumConfig, StickState, simulate, simulate_loop
 
 CFG = DrumConfig()
@@ -87,3 +90,23 @@ def test_critic_kernels_only_lose_subnormal_tails() -> None:
     faint = torch.rand(6, 250, generator=g) * 1e-9
     _, smooth = drum._kernels(25, CFG.bin_ms, 250, 3.0)
     assert torch.allclose(drum._smooth(faint, smooth), (faint.double() @ smooth.double()).float(), rtol=1e-6)
+
+
+def test_compiled_stroke_controller_equals_its_reference() -> None:
+    ctl = StrokeController(CFG)
+    g = torch.Generator().manual_seed(0)
+    x = torch.zeros(2000, 32)
+    x[:, 0] = torch.rand(2000, generator=g) * 1.1 - 0.05
+    x[:, 1] = torch.rand(2000, generator=g) * 2 - 1
+    x[:, 2:] = (torch.rand(2000, 30, generator=g) < 0.15).float()
+    x[:82, 0] = torch.linspace(0, 1, 41).repeat(2)  # on the table's grid: zero weights meet inf entries
+    assert torch.equal(ctl(x), ctl.reference(x))
+
+
+def test_compiled_stroke_controller_plays_like_its_reference_on_a_mismatched_plant() -> None:
+    rhythms = random_rhythms(4, CFG, seed=5, model=StrokeModel(duration_ms=4000))[0]
+    grid = to_grid(rhythms, 4000)
+    plant = dataclasses.replace(CFG.plant, tau_s=0.023, restitution=0.5, u_max=27.0, delay_ms=2)
+    ctl = StrokeController(CFG)
+    fast, ref = drum.play(ctl, grid, CFG, plant), drum.play(ctl.reference, grid, CFG, plant)
+    assert torch.equal(fast.inputs, ref.inputs) and torch.equal(fast.loudness, ref.loudness)

@@ -23,6 +23,8 @@ import dataclasses
 import functools
 from dataclasses import dataclass
 
+import numba
+import numpy as np
 import torch
 from torch import Tensor
 
@@ -92,6 +94,24 @@ class StrokeController:
 
     @torch.no_grad()
     def __call__(self, x: Tensor) -> Tensor:
+        """Commands ``[B, 40]`` for the windows ``x: [B, 32]``: the compiled kernel
+        (:func:`_controller_kernel`, the same float32 steps row by row) for CPU float32
+        inputs, :meth:`reference` otherwise."""
+        if x.device.type != "cpu" or x.dtype != torch.float32:
+            return self.reference(x)
+        cfg, s, p, f32 = self.cfg, self.settings, self.nominal, np.float32
+        dt = cfg.dt_ms / 1000.0
+        commands = torch.empty(x.shape[0], cfg.n_commands)
+        _controller_kernel(
+            x.detach().contiguous().numpy(), self.table.numpy(), self.speeds.numpy(),
+            cfg.n_bins + cfg.n_lookahead_bins, cfg.bin_ms, cfg.hold_ms, f32(cfg.phi_max),
+            f32(cfg.command_scale), f32(s.prep_height), f32(s.gain), f32(dt / p.tau_s), f32(dt),
+            f32(cfg.min_onset_speed), f32(p.restitution), f32(p.u_max), commands.numpy())
+        return commands
+
+    @torch.no_grad()
+    def reference(self, x: Tensor) -> Tensor:
+        """The controller as batched torch operations, slot by slot (the reference)."""
         cfg, s = self.cfg, self.settings
         b = x.shape[0]
         bins = x[:, 2 : 2 + cfg.n_bins + cfg.n_lookahead_bins] > 0.5  # [B, 30]
@@ -116,3 +136,67 @@ class StrokeController:
             struck = strike & trace.onsets.any(-1)
             pending[rows[struck], aim[struck]] = False
         return commands
+
+
+@numba.njit(cache=True, nogil=True)
+def _controller_kernel(x: np.ndarray, table: np.ndarray, speeds: np.ndarray, n_bins: int, bin_ms: int,
+                       hold_ms: int, phi_max: np.float32, command_scale: np.float32, prep_height: np.float32,
+                       gain: np.float32, a: np.float32, dt: np.float32, min_speed: np.float32,
+                       restitution: np.float32, u_max: np.float32, commands: np.ndarray) -> None:
+    """:meth:`StrokeController.reference`, row by row, with the same float32 operations in
+    the same order (the plant step is :func:`cntrain.tasks.drum_plant._plant_kernel`'s).
+
+    ``x: [B, 32]``, ``table: [P, O, U]``, ``speeds: [U]`` -> writes ``commands: [B, 40]``.
+    As in torch, an arg-min takes the first minimum and a NaN (a zero weight times an
+    ``inf`` table entry) counts as the minimum."""
+    zero, one, two, inf = np.float32(0.0), np.float32(1.0), np.float32(2.0), np.float32(np.inf)
+    n_phi, n_omega, n_u = table.shape
+    half_bin = np.float32((bin_ms - 1) / 2)
+    t_u = np.empty(n_u, dtype=np.float32)
+    for r in range(x.shape[0]):
+        pending = x[r, 2 : 2 + n_bins] > np.float32(0.5)  # targets not yet struck
+        phi, omega = x[r, 0] * phi_max, x[r, 1] * command_scale
+        for j in range(commands.shape[1]):
+            now = np.float32(j * hold_ms)
+            aim, c = 0, inf  # the next target not yet struck and the ms to it
+            for k in range(n_bins):
+                centre = np.float32(k * bin_ms) + half_bin
+                if pending[k] and centre > now and centre < c:
+                    aim, c = k, centre
+            c = c - now
+            # bilinear look-up of the ms to contact for every speed (StrokeController._impact_ms)
+            fp = min(max(phi / phi_max, zero), one) * np.float32(n_phi - 1)
+            fo = (min(max(omega / command_scale, -one), one) + one) / two * np.float32(n_omega - 1)
+            i0, j0 = min(int(np.floor(fp)), n_phi - 2), min(int(np.floor(fo)), n_omega - 2)
+            wp, wo = fp - np.float32(i0), fo - np.float32(j0)
+            for k in range(n_u):
+                t_u[k] = ((one - wp) * (one - wo) * table[i0, j0, k] + wp * (one - wo) * table[i0 + 1, j0, k]
+                          + (one - wp) * wo * table[i0, j0 + 1, k] + wp * wo * table[i0 + 1, j0 + 1, k])
+            strike = np.isfinite(c) and t_u[n_u - 1] + np.float32(hold_ms) > c
+            if strike:
+                goal = min(c, np.float32(1e4))
+                pick, best = 0, abs(t_u[0] - goal)
+                for k in range(1, n_u):
+                    d = abs(t_u[k] - goal)
+                    if not np.isnan(best) and (np.isnan(d) or d < best):
+                        pick, best = k, d
+                u = -speeds[pick]
+            else:
+                u = min(max(gain * (prep_height - phi), -command_scale), command_scale)
+            commands[r, j] = u
+            u = min(max(u, -u_max), u_max)
+            phi = max(phi, zero)
+            sounded = False
+            for _ in range(hold_ms):  # the nominal plant (drum_plant._plant_kernel's step)
+                omega = omega + a * (u - omega)
+                phi = phi + dt * omega
+                if phi > phi_max:
+                    phi = phi_max
+                    omega = min(omega, zero)
+                if phi < zero:
+                    v = -omega
+                    sounded = sounded or v >= min_speed
+                    omega = restitution * v
+                    phi = zero
+            if strike and sounded:
+                pending[aim] = False
