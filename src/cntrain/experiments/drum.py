@@ -91,7 +91,14 @@ class DrumExperimentConfig(RunOptions):
     n_replay_rhythms: int = 64
     """Rhythms played per replay round."""
     n_val_rhythms: int = 16
-    """Rhythms for validation windows (their own seed)."""
+    """Playable random rhythms for validation (their own seed)."""
+    n_val_metric: int = 16
+    """Metric patterns for validation (their own seed; strict validation only)."""
+    validation: Literal["strict", "critic"] = "strict"
+    """What picks each network's kept parameters (every eval_every steps): strict -- the
+    paper's strict 10 ms cosine of the network playing the validation rhythms closed loop;
+    critic -- the mean training-critic score on the validation rhythms' windows (generated
+    stick states), the trainer's default."""
     n_test_random: int = 16
     """Held-out playable random rhythms (fixed seed, apart from training)."""
     n_test_metric: int = 16
@@ -127,6 +134,8 @@ def validate(cfg: DrumExperimentConfig) -> None:
         (cfg.critic in ("plain", "wide", "soft", "dense"), "--critic must be plain|wide|soft|dense"),
         (cfg.kernel >= 1 and cfg.kernel % 2 == 1, "--kernel must be an odd number of bins"),
         (cfg.precision in ("float32", "bfloat16"), "--precision must be float32|bfloat16"),
+        (cfg.validation in ("strict", "critic"), "--validation must be strict|critic"),
+        (cfg.n_val_metric >= 0, "--n-val-metric must be >= 0"),
         (cfg.replay_rounds >= 0 and cfg.n_replay_rhythms >= 1, "--replay-rounds must be >= 0, "
          "--n-replay-rhythms >= 1"),
         (cfg.test_duration_ms >= 1000 and cfg.test_duration_ms % cfg.task.window_ms == 0,
@@ -147,6 +156,41 @@ class _PerRow(nn.Module):
         return torch.cat([p(c) for p, c in zip(self.policies, x.chunk(len(self.policies)), strict=True)])
 
 
+def sim_cosines(policies: list[Any], rhythms: list[material.Rhythm],
+                tcfg: DrumConfig) -> tuple[list[list[float]], task.Playback]:
+    """Strict cosine of every policy on every rhythm (nominal plant, closed loop, state
+    carried over): ``[policies][rhythms]``, and the playback (rows ``[k*R, (k+1)*R)``:
+    policy k).  The rhythms must share one duration."""
+    k, n, dur = len(policies), len(rhythms), rhythms[0].duration_ms
+    player = _PerRow(policies) if k > 1 else policies[0]
+    played = task.play(player, material.to_grid(rhythms, dur).repeat(k, 1), tcfg)
+    cos = [[task.strict_cosine(r.onsets_ms, played.onset_times(i * n + j), dur)
+            for j, r in enumerate(rhythms)] for i in range(k)]
+    return cos, played
+
+
+class StrictValidationTrainer(CollaborativeTrainer):
+    """The CNT trainer with another validation score: the mean strict cosine of each
+    network playing ``rhythms`` closed loop (:func:`sim_cosines`; the test's protocol on
+    validation rhythms) instead of the mean critic score on fixed windows.  Training
+    itself (batches, critic, Eq. 1-3) is unchanged; only which parameters are kept as each
+    network's best differs.  The dense critic's optimum is not the metric's: at the quick
+    budget a higher validation critic score often went with a lower strict cosine
+    (``docs/results/drum-quick-ablation/``)."""
+
+    def __init__(self, *args: Any, rhythms: list[material.Rhythm], task_cfg: DrumConfig,
+                 **kwargs: Any) -> None:
+        super().__init__(*args, **kwargs)
+        self.rhythms, self.task_cfg = rhythms, task_cfg
+
+    @torch.no_grad()
+    def validate(self, val_inputs: torch.Tensor, chunk: int = 8192) -> list[float]:
+        """Mean strict cosine per network on the validation rhythms -> ``[N]`` (``val_inputs``
+        is not used)."""
+        cos, _ = sim_cosines(self.ensemble.networks(), self.rhythms, self.task_cfg)
+        return [float(np.mean(c)) for c in cos]
+
+
 def replay_windows(trainer: CollaborativeTrainer, cfg: DrumExperimentConfig, stage: int) -> torch.Tensor:
     """The windows the current networks meet on ``n_replay_rhythms`` new training rhythms:
     ``[N * rhythms * windows, 32]`` (their own states at each window start)."""
@@ -163,9 +207,7 @@ def evaluate(policies: list[Any], sim_set: list[material.Rhythm], performance: m
     performance on the mismatched plant (row k: policy k; for the plot)."""
     tcfg, k = cfg.task, len(policies)
     player = _PerRow(policies) if k > 1 else policies[0]
-    dur = sim_set[0].duration_ms
-    grid = material.to_grid(sim_set, dur)
-    sim = task.play(player, grid.repeat(k, 1), tcfg)
+    sim_cos, sim = sim_cosines(policies, sim_set, tcfg)
     world = real.RealWorld()
     perf_grid = material.to_grid([performance], performance.duration_ms).repeat(k, 1)
     played = task.play(player, perf_grid, tcfg, real.real_plant(tcfg, world))
@@ -173,7 +215,7 @@ def evaluate(policies: list[Any], sim_set: list[material.Rhythm], performance: m
     n = len(sim_set)
     for i in range(k):
         produced = [sim.onset_times(i * n + j) for j in range(n)]
-        cos = [task.strict_cosine(r.onsets_ms, p, dur) for r, p in zip(sim_set, produced, strict=True)]
+        cos = sim_cos[i]
         errs = [task.timing_error_ms(r.onsets_ms, p) for r, p in zip(sim_set, produced, strict=True)]
         matched = sum(m for _, m in errs)
         ms_error = sum(e * m for e, m in errs if m) / matched if matched else float("nan")
@@ -211,12 +253,18 @@ def _run(cfg: DrumExperimentConfig, t0: float) -> dict[str, Any]:
     def network() -> nn.Module:
         return task.make_network(tcfg, cfg.hidden, cfg.network, cfg.kernel, cfg.precision)
 
-    trainer = CollaborativeTrainer(network, critic,
+    extra: dict[str, Any] = {}
+    trainer_class: type[CollaborativeTrainer] = CollaborativeTrainer
+    if cfg.validation == "strict":
+        rhythms = (material.random_rhythms(cfg.n_val_rhythms, tcfg, seed=2000 + cfg.seed)[0]
+                   + material.metric_patterns(cfg.n_val_metric, tcfg, 2000 + cfg.seed + 1))
+        trainer_class, extra = StrictValidationTrainer, {"rhythms": rhythms, "task_cfg": tcfg}
+    trainer = trainer_class(network, critic,
                                    n_networks=cfg.n_networks, lr=cfg.lr, batch_size=cfg.batch_size,
                                    seed=cfg.seed,
                                    backend="loop" if cfg.network == "conv" else "auto", lr_schedule="cosine",
                                    lr_final=cfg.lr_final, schedule_steps=cfg.max_steps, quiet=cfg.quiet,
-                                   log_dir=cfg.out / "tb")
+                                   log_dir=cfg.out / "tb", **extra)
     ck = cfg.out / "checkpoints" / "cnt.pt"
     if cfg.resume and ck.exists():
         trainer.restore(ck)
@@ -265,7 +313,9 @@ def _run(cfg: DrumExperimentConfig, t0: float) -> dict[str, Any]:
         "sim_set": {"random": cfg.n_test_random, "metric": cfg.n_test_metric, "seed": TEST_SEED},
         "curves": curves,
     }
-    plot_curves(cfg.out / "curves.png", curves, "samples seen", f"validation critic score ({cfg.critic})",
+    y_label = ("validation strict cosine (closed loop)" if cfg.validation == "strict"
+               else f"validation critic score ({cfg.critic})")
+    plot_curves(cfg.out / "curves.png", curves, "samples seen", y_label,
                 "Drum: CNT training")
     plot_performance(cfg.out / "performance.png", performance, cnt_play, result.chosen, script_play,
                      cfg.plot_from_s, tcfg)
