@@ -114,7 +114,8 @@ class DrumExperimentConfig(RunOptions):
 
 BUDGETS: dict[str, dict[str, Any]] = {
     "paper": {},
-    "quick": {"max_steps": 1500, "eval_every": 250, "replay_rounds": 2},
+    # measured in docs/results/drum-quick-ablation/ (about 2.5 min on one shared core)
+    "quick": {"batch_size": 128, "max_steps": 5000, "eval_every": 250, "replay_rounds": 9},
 }
 
 TEST_SEED = 30_000  # held-out rhythms: never a training or validation seed
