@@ -63,7 +63,7 @@ def main() -> None:
         "step": timed(lambda: trainer._step(trainer._batch(pool), 10_000), args.repeats),
         "forward": timed(lambda: trainer.ensemble(x), args.repeats),
         "critic": timed(lambda: critic(x, y), args.repeats),
-        "simulate_768x250": timed(lambda: simulate(state, u, cfg), args.repeats),
+        "simulate_3B_sticks_250ms": timed(lambda: simulate(state, u, cfg), args.repeats),
     }
     print(json.dumps(out, indent=1))
 
