@@ -110,3 +110,17 @@ def test_compiled_stroke_controller_plays_like_its_reference_on_a_mismatched_pla
     ctl = StrokeController(CFG)
     fast, ref = drum.play(ctl, grid, CFG, plant), drum.play(ctl.reference, grid, CFG, plant)
     assert torch.equal(fast.inputs, ref.inputs) and torch.equal(fast.loudness, ref.loudness)
+
+
+def test_bfloat16_policy_is_close_to_float32_and_trains() -> None:
+    torch.manual_seed(0)
+    full = drum.ConvPolicy(CFG, (16, 16))
+    half = drum.ConvPolicy(CFG, (16, 16), precision="bfloat16")
+    half.load_state_dict(full.state_dict())
+    x = torch.randn(32, 32)
+    y = half(x)
+    assert y.dtype == torch.float32 and torch.allclose(y, full(x), atol=0.5)  # rad/s, of +-30
+    y.sum().backward()
+    assert all(p.grad is not None and p.grad.dtype == torch.float32 for p in half.parameters())
+    with pytest.raises(ValueError, match="precision"):
+        drum.ConvPolicy(CFG, precision="half")  # type: ignore[arg-type]

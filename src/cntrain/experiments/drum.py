@@ -251,21 +251,21 @@ def _run(cfg: DrumExperimentConfig, t0: float) -> dict[str, Any]:
     val = material.training_windows(cfg.n_val_rhythms, tcfg, seed=2000 + cfg.seed)
     critic = task.make_critic(tcfg, cfg.critic, soft_weight=cfg.soft_weight, count_penalty=cfg.count_penalty,
                               continuation_ms=cfg.continuation_ms, wide_weight=cfg.wide_weight)
+
     def network() -> nn.Module:
         return task.make_network(tcfg, cfg.hidden, cfg.network, cfg.kernel, cfg.precision)
 
+    # strict validation: the same rhythms as the critic's validation windows, plus metric patterns
     extra: dict[str, Any] = {}
     trainer_class: type[CollaborativeTrainer] = CollaborativeTrainer
     if cfg.validation == "strict":
         rhythms = (material.random_rhythms(cfg.n_val_rhythms, tcfg, seed=2000 + cfg.seed)[0]
                    + material.metric_patterns(cfg.n_val_metric, tcfg, 2000 + cfg.seed + 1))
         trainer_class, extra = StrictValidationTrainer, {"rhythms": rhythms, "task_cfg": tcfg}
-    trainer = trainer_class(network, critic,
-                                   n_networks=cfg.n_networks, lr=cfg.lr, batch_size=cfg.batch_size,
-                                   seed=cfg.seed,
-                                   backend="loop" if cfg.network == "conv" else "auto", lr_schedule="cosine",
-                                   lr_final=cfg.lr_final, schedule_steps=cfg.max_steps, quiet=cfg.quiet,
-                                   log_dir=cfg.out / "tb", **extra)
+    trainer = trainer_class(network, critic, n_networks=cfg.n_networks, lr=cfg.lr, batch_size=cfg.batch_size,
+                            seed=cfg.seed, backend="loop" if cfg.network == "conv" else "auto",
+                            lr_schedule="cosine", lr_final=cfg.lr_final, schedule_steps=cfg.max_steps,
+                            quiet=cfg.quiet, log_dir=cfg.out / "tb", **extra)
     ck = cfg.out / "checkpoints" / "cnt.pt"
     if cfg.resume and ck.exists():
         trainer.restore(ck)

@@ -242,8 +242,8 @@ class ConvPolicy(nn.Module):
     Weights are shared over time, so "strike so many ms before a target" is learnt once.
 
     ``precision="bfloat16"`` runs the convolutions in bfloat16 (float32 weights, optimiser
-    and everything after the last layer; about 2x faster on CPUs with bfloat16 matrix
-    units, slower on others).
+    and everything after the last layer): its forward and backward took 1.2-1.7x less
+    time on our CPU with bfloat16 matrix units; on others it can be slower.
 
     Only the positions the kept commands depend on are computed (the last layers need
     fewer of the 30 bins than the first): the same function as running every same-padded
