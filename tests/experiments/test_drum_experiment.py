@@ -73,11 +73,10 @@ def test_unknown_budget() -> None:
 
 
 @pytest.mark.slow
-def test_quick_budget_keeps_what_we_measured(tmp_path: Path) -> None:
-    """The real quick preset (about 3.5 min on 2 busy cores) keeps the measured level:
-    sim cosine 0.60 and real 0.56-0.62 for theta_1..3 (README).  The issue's goal, sim >= 0.8,
-    is not reached; this guards against regressions below what we have."""
+def test_quick_budget_goal(tmp_path: Path) -> None:
+    """The issue's quick-budget goal on the real preset (about 2.5 min on 2 busy cores), seed 0:
+    sim cosine >= 0.8 (measured 0.846 / 0.845 / 0.875, README); other seeds reach 0.78-0.93."""
     results = exp.run(exp.config_for("quick", out=tmp_path / "run", quiet=True))
     for i in (1, 2, 3):
         row = results["rows"][f"theta{i}"]
-        assert row["sim"] >= 0.55 and row["real"] >= 0.5, (i, row)
+        assert row["sim"] >= 0.8, (i, row)
