@@ -58,7 +58,7 @@ class IKConfig:
     ``--budget quick`` swaps in the short preset (``BUDGETS``) before other flags apply."""
 
     budget: Budget = "paper"
-    """quick ([200]*3 only, 12k steps: 495 s measured on a shared 2-core machine) or paper (all sizes)."""
+    """quick ([200]*3 only, CNT 10k steps, baselines fewer; <= 3 min on 2 cores) or paper (all sizes)."""
     out: Path = Path("runs/ik")
     """Output folder for results.json, table.md, curves_<size>.png, config.json, checkpoints/."""
     overwrite: bool = False
@@ -122,7 +122,7 @@ BUDGETS: dict[str, dict[str, Any]] = {
     # phi and the ensemble plateau early (phi 71.4 cm at 12k steps, 70.5 at 48k; ensemble 39.5 cm at
     # 2000 steps per member, 39.3 at 8000: docs/results/ik-quick*, ik-48k), so the quick run gives
     # them fewer steps than CNT to fit in 3 minutes; the paper budget gives every method max_steps.
-    "quick": {"sizes": (200,), "max_steps": 12_000, "baseline_steps": 6000, "ensemble_steps": 1000,
+    "quick": {"sizes": (200,), "max_steps": 10_000, "baseline_steps": 4000, "ensemble_steps": 1000,
               "eval_every": 1000},
 }
 
