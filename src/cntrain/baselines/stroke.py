@@ -28,7 +28,7 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from ..tasks.drum_plant import DrumConfig, PlantParams, StickState, simulate
+from ..tasks.drum_plant import DrumConfig, PlantParams, StickState, plant_step, simulate
 
 __all__ = ["StrokeController", "StrokeSettings", "impact_table"]
 
@@ -144,7 +144,7 @@ def _controller_kernel(x: np.ndarray, table: np.ndarray, speeds: np.ndarray, n_b
                        gain: np.float32, a: np.float32, dt: np.float32, min_speed: np.float32,
                        restitution: np.float32, u_max: np.float32, commands: np.ndarray) -> None:
     """:meth:`StrokeController.reference`, row by row, with the same float32 operations in
-    the same order (the plant step is :func:`cntrain.tasks.drum_plant._plant_kernel`'s).
+    the same order (the plant step is :func:`cntrain.tasks.drum_plant.plant_step`).
 
     ``x: [B, 32]``, ``table: [P, O, U]``, ``speeds: [U]`` -> writes ``commands: [B, 40]``.
     As in torch, an arg-min takes the first minimum and a NaN (a zero weight times an
@@ -187,16 +187,8 @@ def _controller_kernel(x: np.ndarray, table: np.ndarray, speeds: np.ndarray, n_b
             u = min(max(u, -u_max), u_max)
             phi = max(phi, zero)
             sounded = False
-            for _ in range(hold_ms):  # the nominal plant (drum_plant._plant_kernel's step)
-                omega = omega + a * (u - omega)
-                phi = phi + dt * omega
-                if phi > phi_max:
-                    phi = phi_max
-                    omega = min(omega, zero)
-                if phi < zero:
-                    v = -omega
-                    sounded = sounded or v >= min_speed
-                    omega = restitution * v
-                    phi = zero
+            for _ in range(hold_ms):  # the nominal plant
+                phi, omega, loud = plant_step(phi, omega, u, a, dt, phi_max, min_speed, restitution)
+                sounded = sounded or bool(loud > zero)
             if strike and sounded:
                 pending[aim] = False

@@ -36,7 +36,8 @@ import numpy as np
 import torch
 from torch import Tensor
 
-__all__ = ["DrumConfig", "PlantParams", "StickState", "Trace", "commands_to_ms", "simulate", "simulate_loop"]
+__all__ = ["DrumConfig", "PlantParams", "StickState", "Trace", "commands_to_ms", "simulate", "simulate_loop",
+           "plant_step"]
 
 
 @dataclass(frozen=True)
@@ -198,21 +199,33 @@ def _plant_kernel(phi0: np.ndarray, omega0: np.ndarray, applied: np.ndarray, a: 
         phi = max(phi0[i], zero)  # phi >= 0: below 0 means contact
         omega = omega0[i]
         for t in range(steps):
-            omega = omega + a * (applied[i, t] - omega)  # motor velocity loop
-            phi = phi + dt * omega  # semi-implicit Euler
-            if phi > phi_max:  # upper stop
-                phi = phi_max
-                omega = min(omega, zero)
-            loud = zero
-            if phi < zero:  # contact, only reachable moving down
-                v = -omega
-                if v >= min_speed:
-                    loud = v
-                omega = restitution * v
-                phi = zero
+            phi, omega, louds[i, t] = plant_step(phi, omega, applied[i, t], a, dt, phi_max, min_speed,
+                                                 restitution)
             phis[i, t] = phi
             omegas[i, t] = omega
-            louds[i, t] = loud
+
+
+@numba.njit(cache=True, nogil=True)
+def plant_step(phi: np.float32, omega: np.float32, u: np.float32, a: np.float32, dt: np.float32,
+               phi_max: np.float32, min_speed: np.float32, restitution: np.float32
+               ) -> tuple[np.float32, np.float32, np.float32]:
+    """One 1 ms step of one stick in float32, for compiled kernels (the plant's and the
+    stroke controller's): ``(phi, omega, u) -> (phi', omega', loudness)``, loudness > 0
+    only at an onset; ``a = dt / tau``, ``u`` already clipped."""
+    zero = np.float32(0.0)
+    omega = omega + a * (u - omega)  # motor velocity loop
+    phi = phi + dt * omega  # semi-implicit Euler
+    if phi > phi_max:  # upper stop
+        phi = phi_max
+        omega = min(omega, zero)
+    loud = zero
+    if phi < zero:  # contact, only reachable moving down
+        v = -omega
+        if v >= min_speed:
+            loud = v
+        omega = restitution * v
+        phi = zero
+    return phi, omega, loud
 
 
 def simulate_loop(state: StickState, u_ms: Tensor, cfg: DrumConfig,
