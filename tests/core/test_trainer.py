@@ -99,6 +99,21 @@ def test_distance_is_a_setting_checked_on_restore(tmp_path: Path) -> None:
         make(distance="huber")  # type: ignore[arg-type]
 
 
+def test_val_score_replaces_the_critic_on_val_inputs() -> None:
+    seen: list[int] = []
+
+    def by_index(nets: list) -> list[float]:  # network i scores -i: network 0 is best
+        seen.append(len(nets))
+        return [-float(i) for i in range(len(nets))]
+
+    result = make(val_score=by_index, selection="best").fit(sampler, max_steps=20, val_inputs=X_VAL,
+                                                             eval_every=10, patience=None)
+    assert seen == [3, 3] and result.history.val_score == [[0.0, -1.0, -2.0]] * 2
+    assert result.chosen == 0
+    with pytest.raises(ValueError, match="2 scores for 3 networks"):
+        make(val_score=lambda nets: [0.0, 0.0]).fit(sampler, max_steps=10, val_inputs=X_VAL, eval_every=10)
+
+
 def test_save_load_roundtrip(tmp_path: Path) -> None:
     t = make(selection="best")
     result = t.fit(sampler, max_steps=200, val_inputs=X_VAL, eval_every=100)

@@ -30,9 +30,9 @@ def test_strict_validation_scores_the_networks_playing_the_rhythms(tmp_path: Pat
     cfg = _tiny(tmp_path)
     rhythms = (exp.material.random_rhythms(1, cfg.task, seed=2000)[0]
                + exp.material.metric_patterns(1, cfg.task, 2001))
-    trainer = exp.StrictValidationTrainer(lambda: exp.task.make_network(cfg.task, (8,), "conv"),
-                                          exp.task.make_critic(cfg.task), rhythms=rhythms, task_cfg=cfg.task,
-                                          backend="loop", quiet=True)
+    trainer = exp.CollaborativeTrainer(lambda: exp.task.make_network(cfg.task, (8,), "conv"),
+                                       exp.task.make_critic(cfg.task), backend="loop", quiet=True,
+                                       val_score=exp.strict_val_score(rhythms, cfg.task))
     nets = trainer.ensemble.networks()
     expected, _ = exp.sim_cosines(nets, rhythms, cfg.task)
     assert trainer.validate(exp.torch.zeros(1, 32)) == pytest.approx([sum(c) / 2 for c in expected])

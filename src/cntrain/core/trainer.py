@@ -23,7 +23,7 @@ import signal
 import sys
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any, Literal
 
@@ -84,6 +84,9 @@ class CollaborativeTrainer:
         quiet: no progress bar.
         device: torch device for networks and inputs.
         distance: l1 (Eq. 1, paper) or l2 (squared differences, beyond the paper).
+        val_score: ``val_score(networks) -> [N]`` scores the networks themselves (e.g.
+            closed-loop play) at every evaluation, instead of the mean critic score on
+            ``val_inputs``; it decides each network's kept parameters and the curves.
     """
 
     def __init__(
@@ -95,6 +98,7 @@ class CollaborativeTrainer:
         log_dir: str | Path | None = None, quiet: bool = False,
         device: str | torch.device = "cpu", task: dict[str, Any] | None = None,
         distance: Distance = "l1",
+        val_score: Callable[[list[nn.Module]], Sequence[float]] | None = None,
     ) -> None:
         if not isinstance(n_networks, int) or n_networks < 2:
             raise ValueError(f"n_networks must be an integer >= 2 (paper: 3), got {n_networks!r}")
@@ -122,7 +126,7 @@ class CollaborativeTrainer:
         self.lr_schedule, self.lr_final, self.warmup = lr_schedule, lr_final, warmup_steps
         self.schedule_steps = schedule_steps
         self.nonfinite, self.selection, self.collapse_fraction = nonfinite, selection, collapse_fraction
-        self.distance = distance
+        self.distance, self.val_score = distance, val_score
         self.log_dir, self.quiet, self.device = log_dir, quiet, torch.device(device)
         self.task = task
         with torch.random.fork_rng(devices=[]):
@@ -182,7 +186,13 @@ class CollaborativeTrainer:
     # -- validation ----------------------------------------------------------------
     @torch.no_grad()
     def validate(self, val_inputs: Tensor, chunk: int = 8192) -> list[float]:
-        """Mean critic score per network on ``val_inputs: [M, in]`` -> ``[N]``."""
+        """Mean critic score per network on ``val_inputs: [M, in]`` -> ``[N]``, or
+        ``val_score(networks)`` when the trainer was given one."""
+        if self.val_score is not None:
+            scores = [float(v) for v in self.val_score(self.ensemble.networks())]
+            if len(scores) != self.n:
+                raise ValueError(f"val_score returned {len(scores)} scores for {self.n} networks")
+            return scores
         total = torch.zeros(self.n, dtype=torch.float64)
         for start in range(0, len(val_inputs), chunk):
             xb = val_inputs[start : start + chunk].to(self.device)

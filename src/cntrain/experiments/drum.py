@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import dataclasses
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
@@ -170,26 +171,20 @@ def sim_cosines(policies: list[Any], rhythms: list[material.Rhythm],
     return cos, played
 
 
-class StrictValidationTrainer(CollaborativeTrainer):
-    """The CNT trainer with another validation score: the mean strict cosine of each
-    network playing ``rhythms`` closed loop (:func:`sim_cosines`; the test's protocol on
-    validation rhythms) instead of the mean critic score on fixed windows.  Training
-    itself (batches, critic, Eq. 1-3) is unchanged; only which parameters are kept as each
+def strict_val_score(rhythms: list[material.Rhythm], tcfg: DrumConfig
+                     ) -> Callable[[list[nn.Module]], list[float]]:
+    """The trainer's ``val_score`` for ``--validation strict``: the mean strict cosine of
+    each network playing ``rhythms`` closed loop (:func:`sim_cosines`; the test's protocol on
+    validation rhythms) instead of the mean critic score on fixed windows.  Training itself
+    (batches, critic, Eq. 1-3) is unchanged; only which parameters are kept as each
     network's best differs.  The dense critic's optimum is not the metric's: at the quick
     budget a higher validation critic score often went with a lower strict cosine
     (``docs/results/drum-quick-ablation/``)."""
-
-    def __init__(self, *args: Any, rhythms: list[material.Rhythm], task_cfg: DrumConfig,
-                 **kwargs: Any) -> None:
-        super().__init__(*args, **kwargs)
-        self.rhythms, self.task_cfg = rhythms, task_cfg
-
     @torch.no_grad()
-    def validate(self, val_inputs: torch.Tensor, chunk: int = 8192) -> list[float]:
-        """Mean strict cosine per network on the validation rhythms -> ``[N]`` (``val_inputs``
-        is not used)."""
-        cos, _ = sim_cosines(self.ensemble.networks(), self.rhythms, self.task_cfg)
+    def score(networks: list[nn.Module]) -> list[float]:
+        cos, _ = sim_cosines(networks, rhythms, tcfg)
         return [float(np.mean(c)) for c in cos]
+    return score
 
 
 def replay_windows(trainer: CollaborativeTrainer, cfg: DrumExperimentConfig, stage: int) -> torch.Tensor:
@@ -256,16 +251,16 @@ def _run(cfg: DrumExperimentConfig, t0: float) -> dict[str, Any]:
         return task.make_network(tcfg, cfg.hidden, cfg.network, cfg.kernel, cfg.precision)
 
     # strict validation: the same rhythms as the critic's validation windows, plus metric patterns
-    extra: dict[str, Any] = {}
-    trainer_class: type[CollaborativeTrainer] = CollaborativeTrainer
+    val_score = None
     if cfg.validation == "strict":
         rhythms = (material.random_rhythms(cfg.n_val_rhythms, tcfg, seed=2000 + cfg.seed)[0]
                    + material.metric_patterns(cfg.n_val_metric, tcfg, 2000 + cfg.seed + 1))
-        trainer_class, extra = StrictValidationTrainer, {"rhythms": rhythms, "task_cfg": tcfg}
-    trainer = trainer_class(network, critic, n_networks=cfg.n_networks, lr=cfg.lr, batch_size=cfg.batch_size,
-                            seed=cfg.seed, backend="loop" if cfg.network == "conv" else "auto",
-                            lr_schedule="cosine", lr_final=cfg.lr_final, schedule_steps=cfg.max_steps,
-                            quiet=cfg.quiet, log_dir=cfg.out / "tb", **extra)
+        val_score = strict_val_score(rhythms, tcfg)
+    trainer = CollaborativeTrainer(network, critic, n_networks=cfg.n_networks, lr=cfg.lr,
+                                   batch_size=cfg.batch_size, seed=cfg.seed,
+                                   backend="loop" if cfg.network == "conv" else "auto", lr_schedule="cosine",
+                                   lr_final=cfg.lr_final, schedule_steps=cfg.max_steps, quiet=cfg.quiet,
+                                   log_dir=cfg.out / "tb", val_score=val_score)
     ck = cfg.out / "checkpoints" / "cnt.pt"
     if cfg.resume and ck.exists():
         trainer.restore(ck)
