@@ -60,7 +60,7 @@ def test_empty_performance_is_scored_as_defined(tmp_path: Path) -> None:
 
 
 @pytest.mark.parametrize("bad", [{"n_networks": 1}, {"lr": 0.0}, {"test_duration_ms": 1100},
-                                 {"replay_rounds": -1}, {"critic": "nope"}])
+                                 {"replay_rounds": -1}, {"critic": "nope"}, {"headroom": 0.9}])
 def test_bad_config_fails_before_any_work(tmp_path: Path, bad: dict) -> None:
     with pytest.raises(ValueError):
         exp.run(_tiny(tmp_path, **bad))

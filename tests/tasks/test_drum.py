@@ -17,7 +17,7 @@ from cntrain.tasks.drum_material import (
     to_grid,
     training_windows,
 )
-from cntrain.tasks.drum_plant import DrumConfig, StickState
+from cntrain.tasks.drum_plant import DrumConfig, StickState, commands_to_ms, simulate
 
 CFG = DrumConfig()
 
@@ -42,6 +42,18 @@ def test_strict_counts_produced_onsets() -> None:
     assert drum.strict_cosine([15.0, 45.0], [15.0], 1000) == pytest.approx(1 / math.sqrt(2))
     # two strikes in one target bin: counts (2, 1) against (1, 1)
     assert drum.strict_cosine([15.0, 45.0], [12.0, 17.0, 45.0], 1000) == pytest.approx(3 / math.sqrt(10))
+
+
+def test_onset_breakdown_hand_worked() -> None:
+    # 10 bins; targets in bins 0, 2, 4, 8.  Onsets: 3 (hit bin 0), 8 (extra in bin 0),
+    # 19 (bin 1, just before the missed bin 2: early), 50 (bin 5, just after the missed
+    # bin 4: late), 66 (bin 6: stray, no missed neighbour), 81 (hit bin 8).
+    b = drum.onset_breakdown([5, 25, 47, 83], [3, 8, 19, 50, 66, 81], 100)
+    assert {k: v for k, v in b.items() if k != "phase"} == {
+        "targets": 4, "produced": 6, "hit": 2, "missed": 2, "extra": 1, "stray": 3, "early": 1, "late": 1}
+    assert b["phase"] == [1, 1, 0, 1, 0, 0, 1, 0, 1, 1]
+    empty = drum.onset_breakdown([], [], 100)
+    assert empty["targets"] == empty["produced"] == 0 and empty["phase"] == [0] * 10
 
 
 def test_timing_error_matches_nearest_within_tolerance() -> None:
@@ -154,6 +166,20 @@ def test_network_maps_32_inputs_to_bounded_commands() -> None:
     torch.manual_seed(0)
     y = drum.make_network(CFG, (16,))(torch.randn(5, 32) * 100)
     assert y.shape == (5, 40) and y.abs().max() <= 30.0
+
+
+@pytest.mark.parametrize("kind", ["mlp", "conv"])
+def test_headroom_bounds_outputs_past_the_limit_and_the_plant_clips(kind: str) -> None:
+    torch.manual_seed(0)
+    x = torch.randn(64, 32) * 100
+    y = drum.make_network(CFG, (16,), kind, headroom=1.5)(x)
+    assert y.abs().max() <= 45.0 and y.abs().max() > 30.0  # not bounded at the plant's limit
+    state = StickState.rest(64, 0.5)
+    same = simulate(state, commands_to_ms(y, CFG), CFG)
+    clipped = simulate(state, commands_to_ms(y.clamp(-30, 30), CFG), CFG)
+    assert torch.equal(same.phi, clipped.phi)  # beyond the limit is the limit
+    with pytest.raises(ValueError, match="headroom"):
+        drum.make_network(CFG, (16,), kind, headroom=0.5)
 
 
 # -- test material -----------------------------------------------------------------------

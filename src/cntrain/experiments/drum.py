@@ -57,6 +57,9 @@ class DrumExperimentConfig(RunOptions):
     precision: Precision = "float32"
     """Arithmetic of the conv policy's convolutions: float32 | bfloat16 (faster where the CPU
     has bfloat16 matrix units; weights and optimiser stay float32)."""
+    headroom: float = 1.0
+    """Policy outputs are headroom * command_scale * tanh(h); the plant clips commands to its
+    limit (1: outputs bounded at the limit, the spec's design; > 1 beyond the paper)."""
     critic: CriticKind = "dense"
     """Training critic: plain | wide | soft | dense (see cntrain.tasks.drum.make_critic)."""
     soft_weight: float = 0.5
@@ -135,6 +138,7 @@ def validate(cfg: DrumExperimentConfig) -> None:
          "--n-train-rhythms, --n-val-rhythms and the test sets need at least one rhythm"),
         (cfg.critic in ("plain", "wide", "soft", "dense"), "--critic must be plain|wide|soft|dense"),
         (cfg.kernel >= 1 and cfg.kernel % 2 == 1, "--kernel must be an odd number of bins"),
+        (cfg.headroom >= 1.0, "--headroom must be >= 1 (the outputs must reach the plant's limit)"),
         (cfg.precision in ("float32", "bfloat16"), "--precision must be float32|bfloat16"),
         (cfg.validation in ("strict", "critic"), "--validation must be strict|critic"),
         (cfg.n_val_metric >= 0, "--n-val-metric must be >= 0"),
@@ -213,6 +217,10 @@ def evaluate(policies: list[Any], sim_set: list[material.Rhythm], performance: m
         produced = [sim.onset_times(i * n + j) for j in range(n)]
         cos = sim_cos[i]
         errs = [task.timing_error_ms(r.onsets_ms, p) for r, p in zip(sim_set, produced, strict=True)]
+        parts = [task.onset_breakdown(r.onsets_ms, p, r.duration_ms, tcfg.bin_ms)
+                 for r, p in zip(sim_set, produced, strict=True)]
+        breakdown = {key: (np.sum([b[key] for b in parts], axis=0).tolist() if key == "phase"
+                           else int(sum(b[key] for b in parts))) for key in parts[0]}
         matched = sum(m for _, m in errs)
         ms_error = sum(e * m for e, m in errs if m) / matched if matched else float("nan")
         n_rand = cfg.n_test_random
@@ -226,6 +234,7 @@ def evaluate(policies: list[Any], sim_set: list[material.Rhythm], performance: m
             "sim_ms_error": ms_error,
             "sim_random": float(np.mean(cos[:n_rand])) if n_rand else None,
             "sim_metric": float(np.mean(cos[n_rand:])) if len(cos) > n_rand else None,
+            "sim_breakdown": breakdown,
             "real_plant_only": task.strict_cosine(performance.onsets_ms, onsets, performance.duration_ms),
             "real_ms_error": task.timing_error_ms(performance.onsets_ms, detected)[0],
             "real_onsets_played": int(len(onsets)), "real_onsets_detected": int(len(detected)),
@@ -248,7 +257,7 @@ def _run(cfg: DrumExperimentConfig, t0: float) -> dict[str, Any]:
                               continuation_ms=cfg.continuation_ms, wide_weight=cfg.wide_weight)
 
     def network() -> nn.Module:
-        return task.make_network(tcfg, cfg.hidden, cfg.network, cfg.kernel, cfg.precision)
+        return task.make_network(tcfg, cfg.hidden, cfg.network, cfg.kernel, cfg.precision, cfg.headroom)
 
     # strict validation: the same rhythms as the critic's validation windows, plus metric patterns
     val_score = None

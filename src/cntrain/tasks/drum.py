@@ -19,7 +19,7 @@ from __future__ import annotations
 import functools
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from typing import Literal, cast
+from typing import Any, Literal, cast
 
 import numpy as np
 import torch
@@ -30,7 +30,7 @@ from ..nets import Affine, mlp
 from .drum_plant import DrumConfig, PlantParams, StickState, commands_to_ms, simulate
 
 __all__ = ["CriticKind", "Precision", "Policy", "Playback", "window_inputs", "train_cosine",
-           "make_critic", "strict_cosine", "timing_error_ms", "play", "make_network"]
+           "make_critic", "strict_cosine", "onset_breakdown", "timing_error_ms", "play", "make_network"]
 
 CriticKind = Literal["plain", "wide", "soft", "dense"]
 Precision = Literal["float32", "bfloat16"]
@@ -172,6 +172,32 @@ def strict_cosine(target_ms: Sequence[float] | np.ndarray, produced_ms: Sequence
     return min(1.0, float(t @ p / (nt * np_)))
 
 
+def onset_breakdown(target_ms: Sequence[float] | np.ndarray, produced_ms: Sequence[float] | np.ndarray,
+                    duration_ms: float, bin_ms: int = 10) -> dict[str, Any]:
+    """Where a performance gains and loses strict cosine, bin by bin (the bins of
+    :func:`strict_cosine`): ``hit`` / ``missed`` target bins (with / without an onset),
+    ``extra`` onsets beyond the first in a target bin, ``stray`` onsets in bins without a
+    target, of which ``early`` / ``late`` lie in the bin just before / after a missed
+    target bin (a timing near miss), and ``phase``: produced onsets counted by their ms
+    within their bin (``bin_ms`` counts, ``floor(t) mod bin_ms``)."""
+    n_bins = max(1, int(np.ceil(duration_ms / bin_ms)))
+    t = np.minimum(_bin_counts(target_ms, n_bins, bin_ms), 1.0).astype(bool)
+    p = _bin_counts(produced_ms, n_bins, bin_ms).astype(np.int64)
+    missed = t & (p == 0)
+    before = np.zeros(n_bins, dtype=bool)
+    before[:-1] = missed[1:]
+    after = np.zeros(n_bins, dtype=bool)
+    after[1:] = missed[:-1]
+    stray = ~t & (p > 0)
+    early = stray & before
+    late = stray & after & ~before
+    phase = np.floor(np.asarray(produced_ms, dtype=np.float64)).astype(np.int64) % bin_ms
+    return {"targets": int(t.sum()), "produced": int(p.sum()), "hit": int((t & (p > 0)).sum()),
+            "missed": int(missed.sum()), "extra": int(np.clip(p - 1, 0, None)[t].sum()),
+            "stray": int(p[stray].sum()), "early": int(p[early].sum()), "late": int(p[late].sum()),
+            "phase": np.bincount(phase, minlength=bin_ms).tolist()}
+
+
 def timing_error_ms(target_ms: Sequence[float] | np.ndarray, produced_ms: Sequence[float] | np.ndarray,
                     tolerance_ms: float = 10.0) -> tuple[float, int]:
     """Mean absolute timing error (ms) of matched onsets and their number: targets in time
@@ -238,7 +264,8 @@ class ConvPolicy(nn.Module):
     """Time-convolutional policy: the 30 target bins as a sequence, beside the state
     (``phi``, ``omega``, and both times a decay over the bins); same-padded convolutions of
     ``kernel`` bins (``channels`` wide) give ``bin_ms / hold_ms`` commands per bin, of which
-    the first 40 are kept: ``x: [B, 32] -> [B, 40]``, ``command_scale * tanh`` bounded.
+    the first 40 are kept: ``x: [B, 32] -> [B, 40]``, ``headroom * command_scale * tanh``
+    bounded (``headroom > 1``: past the plant's limit, which clips; see :func:`make_network`).
     Weights are shared over time, so "strike so many ms before a target" is learnt once.
 
     ``precision="bfloat16"`` runs the convolutions in bfloat16 (float32 weights, optimiser
@@ -250,13 +277,15 @@ class ConvPolicy(nn.Module):
     convolution over all 30 bins and cropping at the end, at about 3/4 of the cost."""
 
     def __init__(self, cfg: DrumConfig, channels: Sequence[int] = (48, 48), kernel: int = 9,
-                 precision: Precision = "float32") -> None:
+                 precision: Precision = "float32", headroom: float = 1.0) -> None:
         super().__init__()
+        if headroom < 1.0:
+            raise ValueError(f"headroom must be >= 1 (outputs reach the plant's limit), got {headroom}")
         if kernel % 2 != 1:
             raise ValueError(f"kernel must be odd (same padding), got {kernel}")
         if precision not in ("float32", "bfloat16"):
             raise ValueError(f"precision must be float32|bfloat16, got {precision!r}")
-        self.cfg, self.precision = cfg, precision
+        self.cfg, self.precision, self.scale = cfg, precision, headroom * cfg.command_scale
         layers: list[nn.Module] = []
         width = 5
         for c in channels:
@@ -296,14 +325,21 @@ class ConvPolicy(nn.Module):
                 else:
                     h = layer(h)
         out = h.float().transpose(-1, -2).flatten(-2)[..., : self.cfg.n_commands]  # [B, 40]
-        return self.cfg.command_scale * torch.tanh(out)
+        return self.scale * torch.tanh(out)
 
 
 def make_network(cfg: DrumConfig, hidden: Sequence[int] = (256, 256), kind: str = "mlp",
-                 kernel: int = 9, precision: Precision = "float32") -> nn.Module:
-    """``kind="mlp"``: ``32 -> ReLU MLP -> 40``, then ``command_scale * tanh`` (commands in
-    rad/s); ``kind="conv"``: :class:`ConvPolicy` with ``hidden`` channels, ``kernel`` bins
-    wide, convolutions in ``precision``."""
+                 kernel: int = 9, precision: Precision = "float32", headroom: float = 1.0) -> nn.Module:
+    """``kind="mlp"``: ``32 -> ReLU MLP -> 40``, then ``headroom * command_scale * tanh``
+    (commands in rad/s); ``kind="conv"``: :class:`ConvPolicy` with ``hidden`` channels,
+    ``kernel`` bins wide, convolutions in ``precision``.
+
+    ``headroom = 1`` (default) bounds the outputs exactly at the plant's nominal limit.
+    With ``headroom > 1`` the plant's clipping does the last part of the bounding, so a
+    full-speed command is no longer a saturated ``tanh`` (Eq. 1-3 then still move it)."""
+    if headroom < 1.0:
+        raise ValueError(f"headroom must be >= 1 (outputs reach the plant's limit), got {headroom}")
     if kind == "conv":
-        return ConvPolicy(cfg, hidden, kernel, precision)
-    return nn.Sequential(*mlp(cfg.n_inputs, hidden, cfg.n_commands), nn.Tanh(), Affine(cfg.command_scale))
+        return ConvPolicy(cfg, hidden, kernel, precision, headroom)
+    return nn.Sequential(*mlp(cfg.n_inputs, hidden, cfg.n_commands), nn.Tanh(),
+                         Affine(headroom * cfg.command_scale))
