@@ -121,6 +121,12 @@ def test_save_load_roundtrip(tmp_path: Path) -> None:
     net = cntrain.load(tmp_path / "run.pt")
     torch.testing.assert_close(net(X_VAL), result.network(X_VAL))
     assert result.chosen == max(range(3), key=lambda i: result.best_val[i])
+    again = make(selection="best")
+    again.restore(tmp_path / "run.pt")
+    kept = again.kept()  # the kept networks of the restored run, without training
+    assert kept.chosen == result.chosen and kept.steps == result.steps
+    for a, b in zip(kept.networks, result.networks, strict=True):
+        torch.testing.assert_close(a(X_VAL), b(X_VAL))
 
 
 def test_checkpoint_errors(tmp_path: Path) -> None:

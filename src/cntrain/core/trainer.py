@@ -334,6 +334,12 @@ class CollaborativeTrainer:
             collapses=list(self.state.collapses), nonfinite_scores=self.state.nonfinite_count,
         )
 
+    def kept(self) -> FitResult:
+        """The networks as kept so far (each at its best validation score) without
+        training, e.g. after :meth:`restore`: the result the last ``fit`` returned, or
+        one built from the restored state."""
+        return self.result or self._result("restored")
+
     # -- checkpoints -------------------------------------------------------------------
     def config(self) -> dict[str, Any]:
         return {"n_networks": self.n, "lr": self.lr, "batch_size": self.batch_size, "seed": self.seed,

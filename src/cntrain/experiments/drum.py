@@ -217,10 +217,8 @@ def evaluate(policies: list[Any], sim_set: list[material.Rhythm], performance: m
         produced = [sim.onset_times(i * n + j) for j in range(n)]
         cos = sim_cos[i]
         errs = [task.timing_error_ms(r.onsets_ms, p) for r, p in zip(sim_set, produced, strict=True)]
-        parts = [task.onset_breakdown(r.onsets_ms, p, r.duration_ms, tcfg.bin_ms)
-                 for r, p in zip(sim_set, produced, strict=True)]
-        breakdown = {key: (np.sum([b[key] for b in parts], axis=0).tolist() if key == "phase"
-                           else int(sum(b[key] for b in parts))) for key in parts[0]}
+        breakdown = task.merge_breakdowns([task.onset_breakdown(r.onsets_ms, p, r.duration_ms, tcfg.bin_ms)
+                                           for r, p in zip(sim_set, produced, strict=True)])
         matched = sum(m for _, m in errs)
         ms_error = sum(e * m for e, m in errs if m) / matched if matched else float("nan")
         n_rand = cfg.n_test_random

@@ -30,7 +30,8 @@ from ..nets import Affine, mlp
 from .drum_plant import DrumConfig, PlantParams, StickState, commands_to_ms, simulate
 
 __all__ = ["CriticKind", "Precision", "Policy", "Playback", "window_inputs", "train_cosine",
-           "make_critic", "strict_cosine", "onset_breakdown", "timing_error_ms", "play", "make_network"]
+           "make_critic", "strict_cosine", "onset_breakdown", "merge_breakdowns",
+           "timing_error_ms", "play", "make_network"]
 
 CriticKind = Literal["plain", "wide", "soft", "dense"]
 Precision = Literal["float32", "bfloat16"]
@@ -196,6 +197,14 @@ def onset_breakdown(target_ms: Sequence[float] | np.ndarray, produced_ms: Sequen
             "missed": int(missed.sum()), "extra": int(np.clip(p - 1, 0, None)[t].sum()),
             "stray": int(p[stray].sum()), "early": int(p[early].sum()), "late": int(p[late].sum()),
             "phase": np.bincount(phase, minlength=bin_ms).tolist()}
+
+
+def merge_breakdowns(parts: Sequence[dict[str, Any]]) -> dict[str, Any]:
+    """Sum of several :func:`onset_breakdown` results (e.g. over a set of rhythms)."""
+    if not parts:
+        raise ValueError("merge_breakdowns needs at least one breakdown")
+    return {key: (np.sum([p[key] for p in parts], axis=0).tolist() if key == "phase"
+                  else int(sum(p[key] for p in parts))) for key in parts[0]}
 
 
 def timing_error_ms(target_ms: Sequence[float] | np.ndarray, produced_ms: Sequence[float] | np.ndarray,
