@@ -32,8 +32,7 @@ tcfg = cfg.task
 critic = task.make_critic(tcfg, cfg.critic, soft_weight=cfg.soft_weight, count_penalty=cfg.count_penalty,
                           continuation_ms=cfg.continuation_ms, wide_weight=cfg.wide_weight)
 trainer = CollaborativeTrainer(
-    lambda: task.make_network(tcfg, cfg.hidden, cfg.network, cfg.kernel, cfg.precision,
-                              getattr(cfg, "headroom", 1.0)),
+    lambda: task.make_network(tcfg, cfg.hidden, cfg.network, cfg.kernel, cfg.precision, cfg.headroom),
     critic, n_networks=cfg.n_networks, lr=cfg.lr, batch_size=cfg.batch_size, seed=cfg.seed,
     backend="loop" if cfg.network == "conv" else "auto", lr_schedule="cosine", lr_final=cfg.lr_final,
     schedule_steps=cfg.max_steps, quiet=True)
