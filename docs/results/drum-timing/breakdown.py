@@ -18,10 +18,8 @@ from pathlib import Path
 
 import numpy as np
 
-from cntrain.core.trainer import CollaborativeTrainer
 from cntrain.experiments import drum as exp
 from cntrain.tasks import drum as task
-from cntrain.tasks import drum_material as material
 
 run = Path(sys.argv[1])
 saved = json.loads((run / "config.json").read_text())
@@ -29,19 +27,11 @@ fields = {f.name for f in dataclasses.fields(exp.DrumExperimentConfig)} - {"task
 cfg = exp.config_for(saved["budget"], **{k: tuple(v) if isinstance(v, list) else v
                                          for k, v in saved.items() if k in fields and k != "budget"})
 tcfg = cfg.task
-critic = task.make_critic(tcfg, cfg.critic, soft_weight=cfg.soft_weight, count_penalty=cfg.count_penalty,
-                          continuation_ms=cfg.continuation_ms, wide_weight=cfg.wide_weight)
-trainer = CollaborativeTrainer(
-    lambda: task.make_network(tcfg, cfg.hidden, cfg.network, cfg.kernel, cfg.precision, cfg.headroom),
-    critic, n_networks=cfg.n_networks, lr=cfg.lr, batch_size=cfg.batch_size, seed=cfg.seed,
-    backend="loop" if cfg.network == "conv" else "auto", lr_schedule="cosine", lr_final=cfg.lr_final,
-    schedule_steps=cfg.max_steps, quiet=True)
+trainer = exp.make_trainer(dataclasses.replace(cfg, quiet=True))
 trainer.restore(run / "checkpoints" / "cnt.pt")
 final = "--final" in sys.argv[2:]
 nets = [n.eval() for n in (trainer.ensemble.networks() if final else trainer.kept().networks)]
-strokes = material.StrokeModel(duration_ms=cfg.test_duration_ms)
-sim_set = (material.random_rhythms(cfg.n_test_random, tcfg, exp.TEST_SEED, strokes)[0]
-           + material.metric_patterns(cfg.n_test_metric, tcfg, exp.TEST_SEED + 1, cfg.test_duration_ms))
+sim_set = exp.held_out_rhythms(cfg)
 cos, played = exp.sim_cosines(nets, sim_set, tcfg)
 n, width = len(sim_set), tcfg.bin_ms
 print(f"{run} ({'parameters at the last step' if final else 'kept parameters'})")

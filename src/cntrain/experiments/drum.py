@@ -35,7 +35,7 @@ from ..tasks.drum_plant import DrumConfig
 from .common import RunOptions, output_folder, plot_curves, preset, require, training_checks, write_json
 from .drum_report import PAPER, plot_performance, table
 
-__all__ = ["DrumExperimentConfig", "PAPER", "config_for", "run"]
+__all__ = ["DrumExperimentConfig", "PAPER", "config_for", "make_trainer", "run", "held_out_rhythms"]
 
 @dataclass
 class DrumExperimentConfig(RunOptions):
@@ -240,17 +240,10 @@ def evaluate(policies: list[Any], sim_set: list[material.Rhythm], performance: m
     return rows, played
 
 
-def run(cfg: DrumExperimentConfig) -> dict[str, Any]:
-    """Run the experiment and write its files into ``cfg.out``; returns results.json's content."""
-    validate(cfg)
-    with output_folder(cfg) as t0:  # a failed run leaves nothing behind
-        return _run(cfg, t0)
-
-
-def _run(cfg: DrumExperimentConfig, t0: float) -> dict[str, Any]:
+def make_trainer(cfg: DrumExperimentConfig) -> CollaborativeTrainer:
+    """The CNT trainer of a run (networks, critic, schedule and validation from ``cfg``),
+    before any training: :func:`run` trains it; a finished run's checkpoint restores into it."""
     tcfg = cfg.task
-    pool = material.training_windows(cfg.n_train_rhythms, tcfg, seed=1000 + cfg.seed)
-    val = material.training_windows(cfg.n_val_rhythms, tcfg, seed=2000 + cfg.seed)
     critic = task.make_critic(tcfg, cfg.critic, soft_weight=cfg.soft_weight, count_penalty=cfg.count_penalty,
                               continuation_ms=cfg.continuation_ms, wide_weight=cfg.wide_weight)
 
@@ -263,11 +256,33 @@ def _run(cfg: DrumExperimentConfig, t0: float) -> dict[str, Any]:
         rhythms = (material.random_rhythms(cfg.n_val_rhythms, tcfg, seed=2000 + cfg.seed)[0]
                    + material.metric_patterns(cfg.n_val_metric, tcfg, 2000 + cfg.seed + 1))
         val_score = strict_val_score(rhythms, tcfg)
-    trainer = CollaborativeTrainer(network, critic, n_networks=cfg.n_networks, lr=cfg.lr,
-                                   batch_size=cfg.batch_size, seed=cfg.seed,
-                                   backend="loop" if cfg.network == "conv" else "auto", lr_schedule="cosine",
-                                   lr_final=cfg.lr_final, schedule_steps=cfg.max_steps, quiet=cfg.quiet,
-                                   log_dir=cfg.out / "tb", val_score=val_score)
+    return CollaborativeTrainer(network, critic, n_networks=cfg.n_networks, lr=cfg.lr,
+                                batch_size=cfg.batch_size, seed=cfg.seed,
+                                backend="loop" if cfg.network == "conv" else "auto", lr_schedule="cosine",
+                                lr_final=cfg.lr_final, schedule_steps=cfg.max_steps, quiet=cfg.quiet,
+                                log_dir=cfg.out / "tb", val_score=val_score)
+
+
+def held_out_rhythms(cfg: DrumExperimentConfig) -> list[material.Rhythm]:
+    """The held-out sim set: ``n_test_random`` playable random rhythms and ``n_test_metric``
+    metric patterns of ``test_duration_ms`` (seed ``TEST_SEED``, apart from training)."""
+    strokes = material.StrokeModel(duration_ms=cfg.test_duration_ms)
+    return (material.random_rhythms(cfg.n_test_random, cfg.task, TEST_SEED, strokes)[0]
+            + material.metric_patterns(cfg.n_test_metric, cfg.task, TEST_SEED + 1, cfg.test_duration_ms))
+
+
+def run(cfg: DrumExperimentConfig) -> dict[str, Any]:
+    """Run the experiment and write its files into ``cfg.out``; returns results.json's content."""
+    validate(cfg)
+    with output_folder(cfg) as t0:  # a failed run leaves nothing behind
+        return _run(cfg, t0)
+
+
+def _run(cfg: DrumExperimentConfig, t0: float) -> dict[str, Any]:
+    tcfg = cfg.task
+    pool = material.training_windows(cfg.n_train_rhythms, tcfg, seed=1000 + cfg.seed)
+    val = material.training_windows(cfg.n_val_rhythms, tcfg, seed=2000 + cfg.seed)
+    trainer = make_trainer(cfg)
     ck = cfg.out / "checkpoints" / "cnt.pt"
     if cfg.resume and ck.exists():
         trainer.restore(ck)
@@ -286,9 +301,7 @@ def _run(cfg: DrumExperimentConfig, t0: float) -> dict[str, Any]:
             break
         pool = torch.cat([pool, replay_windows(trainer, cfg, stage)])
     t_train = time.perf_counter() - t0
-    strokes = material.StrokeModel(duration_ms=cfg.test_duration_ms)
-    sim_set = (material.random_rhythms(cfg.n_test_random, tcfg, TEST_SEED, strokes)[0]
-               + material.metric_patterns(cfg.n_test_metric, tcfg, TEST_SEED + 1, cfg.test_duration_ms))
+    sim_set = held_out_rhythms(cfg)
     if cfg.rhythm_file is not None:
         performance, source = material.read_rhythm_file(cfg.rhythm_file, tcfg), str(cfg.rhythm_file)
     else:

@@ -68,8 +68,7 @@ def table(results: dict[str, Any]) -> str:
         lines += ["", "Where the sim cosine is lost (all sim rhythms; `sim_breakdown` in results.json): "
                   "target bins hit / missed, onsets stray (in a bin without a target; of those early / late "
                   "= in the bin just before / after a missed target), extra (a second onset in a target "
-                  "bin), "
-                  "and the ms within its 10 ms bin at which each onset lands (0..9).", "",
+                  "bin), and the ms within its 10 ms bin at which each onset lands (0..9).", "",
                   "| method | hit / missed | stray (early / late) | extra | onsets by ms in bin |",
                   "|---|---|---|---|---|"]
         lines += [f"| {label} | {b['hit']} / {b['missed']} | {b['stray']} ({b['early']} / {b['late']}) | "

@@ -27,6 +27,7 @@ from ..baselines.ik import train_oracle, train_partitioned
 from ..baselines.jacobian_ik import JacobianResult, jacobian_ik
 from ..baselines.supervised import train_supervised
 from ..core.checkpoint import FORMAT, VERSION, atomic_save, atomic_write_text
+from ..core.ranking import Distance
 from ..core.trainer import CollaborativeTrainer
 from ..tasks import ik as task
 from ..tasks.kinematics import KinematicChain, load_chain
@@ -97,7 +98,7 @@ class IKConfig:
     """Steps between validations (curves, best-parameter tracking)."""
     rank_on: Literal["bounded", "raw"] = "bounded"
     """Eq. 1-3 on the joint angles inside the limits (bounded) or on the pre-tanh outputs (raw)."""
-    distance: Literal["l1", "l2"] = "l1"
+    distance: Distance = "l1"
     """Eq. 1's per-sample distance: l1 (paper) or l2 (squared, beyond the paper)."""
     selection: Literal["random", "best", "ensemble"] = "random"
     """CNT network kept for inference: random (paper), best (validation) or average."""

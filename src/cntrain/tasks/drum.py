@@ -346,9 +346,9 @@ def make_network(cfg: DrumConfig, hidden: Sequence[int] = (256, 256), kind: str 
     ``headroom = 1`` (default) bounds the outputs exactly at the plant's nominal limit.
     With ``headroom > 1`` the plant's clipping does the last part of the bounding, so a
     full-speed command is no longer a saturated ``tanh`` (Eq. 1-3 then still move it)."""
+    if kind == "conv":
+        return ConvPolicy(cfg, hidden, kernel, precision, headroom)  # checks headroom itself
     if headroom < 1.0:
         raise ValueError(f"headroom must be >= 1 (outputs reach the plant's limit), got {headroom}")
-    if kind == "conv":
-        return ConvPolicy(cfg, hidden, kernel, precision, headroom)
     return nn.Sequential(*mlp(cfg.n_inputs, hidden, cfg.n_commands), nn.Tanh(),
                          Affine(headroom * cfg.command_scale))
