@@ -1,5 +1,6 @@
 """Scores, inputs and playback of the drum task."""
 
+import dataclasses
 import math
 from pathlib import Path
 
@@ -122,6 +123,47 @@ def test_dense_critic_floor_keeps_a_real_strike_above_a_faint_one() -> None:
     y[:, :, 10:] = 30.0
     soft = drum.make_critic(CFG, "soft")(x, y)
     assert soft[0].item() > soft[1].item()
+
+
+def _random_windows(b: int, seed: int = 0) -> tuple[torch.Tensor, torch.Tensor]:
+    g = torch.Generator().manual_seed(seed)
+    bins = (torch.rand(b, 30, generator=g) < 0.15).float()
+    state = StickState(torch.rand(b, generator=g), torch.zeros(b), torch.zeros(b, 0))
+    y = 30 * (2 * torch.rand(3, b, 40, generator=g) - 1)
+    return drum.window_inputs(state, bins, CFG), y
+
+
+def test_plant_spread_zero_is_the_nominal_critic_and_draws_are_a_function_of_x() -> None:
+    x, y = _random_windows(32)
+    nominal = drum.make_critic(CFG)(x, y)
+    zero = drum.make_critic(CFG, plant_spread=drum.PlantSpread(0.0, 0, groups=4))(x, y)
+    torch.testing.assert_close(zero, nominal, rtol=0, atol=0)
+    spread = drum.PlantSpread(0.2, 3, groups=4)
+    randomised = drum.make_critic(CFG, plant_spread=spread)
+    a, b = randomised(x, y), randomised(x, y)
+    torch.testing.assert_close(a, b, rtol=0, atol=0)  # same x: same plants (resumable)
+    assert not torch.equal(a, nominal)
+    plants = spread.draw(CFG.plant, x)
+    assert len({p.tau_s for p in plants}) == 4
+    assert all(0.8 * CFG.plant.u_max <= p.u_max <= 1.2 * CFG.plant.u_max and 0 <= p.delay_ms <= 3
+               for p in plants)
+    assert spread.draw(CFG.plant, x + 1e-3) != plants
+
+
+def test_plant_spread_plays_each_group_on_its_own_plant_shared_by_the_networks() -> None:
+    x, y = _random_windows(8)
+    y = y[:1].expand(3, 8, 40)  # three identical networks: identical scores, whatever the plant
+    spread = drum.PlantSpread(0.2, 3, groups=2)
+    scores = drum.make_critic(CFG, plant_spread=spread)(x, y)
+    assert torch.equal(scores[0], scores[1]) and torch.equal(scores[1], scores[2])
+    # group 1 (windows 4..7) alone, on its plant, gives the same scores
+    plant = spread.draw(CFG.plant, x)[1]
+    one = drum.make_critic(dataclasses.replace(CFG, plant=plant))(x[4:], y[:, 4:])
+    torch.testing.assert_close(scores[:, 4:], one, rtol=0, atol=0)
+    with pytest.raises(ValueError, match="multiple of the plant groups"):
+        drum.make_critic(CFG, plant_spread=drum.PlantSpread(0.2, 0, groups=3))(x, y)
+    with pytest.raises(ValueError, match="spread"):
+        drum.PlantSpread(1.5)
 
 
 def test_unknown_critic_kind() -> None:

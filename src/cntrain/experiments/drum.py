@@ -62,6 +62,13 @@ class DrumExperimentConfig(RunOptions):
     limit (1: outputs bounded at the limit, the spec's design; > 1 beyond the paper)."""
     critic: CriticKind = "dense"
     """Training critic: plain | wide | soft | dense (see cntrain.tasks.drum.make_critic)."""
+    plant_spread: float = 0.0
+    """Domain randomisation (beyond the paper): the critic plays each group of windows on a
+    plant whose tau, restitution and command limit are scaled by U[1 - s, 1 + s] (0: nominal)."""
+    plant_max_delay_ms: int = 0
+    """Domain randomisation: actuation delay drawn from 0..this many ms per group (0: none)."""
+    plant_groups: int = 16
+    """Randomised plants per critic call (the batch size must be a multiple)."""
     soft_weight: float = 0.5
     """Weight of the soft strike train in the dense critic."""
     wide_weight: float = 1.0
@@ -137,6 +144,10 @@ def validate(cfg: DrumExperimentConfig) -> None:
         (min(cfg.n_train_rhythms, cfg.n_val_rhythms, cfg.n_test_random + cfg.n_test_metric) >= 1,
          "--n-train-rhythms, --n-val-rhythms and the test sets need at least one rhythm"),
         (cfg.critic in ("plain", "wide", "soft", "dense"), "--critic must be plain|wide|soft|dense"),
+        (0 <= cfg.plant_spread < 1, "--plant-spread must be in [0, 1)"),
+        (cfg.plant_max_delay_ms >= 0, "--plant-max-delay-ms must be >= 0"),
+        (cfg.plant_groups >= 1 and cfg.batch_size % cfg.plant_groups == 0,
+         "--plant-groups must divide --batch-size"),
         (cfg.kernel >= 1 and cfg.kernel % 2 == 1, "--kernel must be an odd number of bins"),
         (cfg.headroom >= 1.0, "--headroom must be >= 1 (the outputs must reach the plant's limit)"),
         (cfg.precision in ("float32", "bfloat16"), "--precision must be float32|bfloat16"),
@@ -244,8 +255,11 @@ def make_trainer(cfg: DrumExperimentConfig) -> CollaborativeTrainer:
     """The CNT trainer of a run (networks, critic, schedule and validation from ``cfg``),
     before any training: :func:`run` trains it; a finished run's checkpoint restores into it."""
     tcfg = cfg.task
+    spread = (task.PlantSpread(cfg.plant_spread, cfg.plant_max_delay_ms, cfg.plant_groups)
+              if cfg.plant_spread or cfg.plant_max_delay_ms else None)
     critic = task.make_critic(tcfg, cfg.critic, soft_weight=cfg.soft_weight, count_penalty=cfg.count_penalty,
-                              continuation_ms=cfg.continuation_ms, wide_weight=cfg.wide_weight)
+                              continuation_ms=cfg.continuation_ms, wide_weight=cfg.wide_weight,
+                              plant_spread=spread)
 
     def network() -> nn.Module:
         return task.make_network(tcfg, cfg.hidden, cfg.network, cfg.kernel, cfg.precision, cfg.headroom)

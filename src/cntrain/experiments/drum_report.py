@@ -51,7 +51,11 @@ def table(results: dict[str, Any]) -> str:
         f"- budget `{results['budget']}`: {results['steps']} steps ({results['samples_seen']} windows), "
         f"stop: {results['stop_reason']}, training {results['train_wall_s']:.0f} s, total "
         f"{results['wall_s']:.0f} s; network `{cfg.network}` {list(cfg.hidden)}, batch {cfg.batch_size}, "
-        f"critic `{cfg.critic}`, validation `{cfg.validation}`; "
+        f"critic `{cfg.critic}`, validation `{cfg.validation}`, headroom {cfg.headroom:g}"
+        + (f", training plants randomised (tau, restitution, limit x U[{1 - cfg.plant_spread:g}, "
+           f"{1 + cfg.plant_spread:g}], delay 0-{cfg.plant_max_delay_ms} ms, {cfg.plant_groups} per batch)"
+           if cfg.plant_spread or cfg.plant_max_delay_ms else "")
+        + "; "
         f"inference network (paper: one at random): {results['chosen']}.",
         f"- sim: {results['sim_set']['random']} held-out playable random rhythms + "
         f"{results['sim_set']['metric']} metric patterns, {cfg.test_duration_ms / 1000:g} s each, nominal "

@@ -16,7 +16,9 @@ choosing: the paper does not describe its robot).  Conventions, all ours:
 
 from __future__ import annotations
 
+import dataclasses
 import functools
+import zlib
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any, Literal, cast
@@ -29,7 +31,7 @@ from torch.nn import functional as F
 from ..nets import Affine, mlp
 from .drum_plant import DrumConfig, PlantParams, StickState, commands_to_ms, simulate
 
-__all__ = ["CriticKind", "Precision", "Policy", "Playback", "window_inputs", "train_cosine",
+__all__ = ["CriticKind", "Precision", "Policy", "Playback", "PlantSpread", "window_inputs", "train_cosine",
            "make_critic", "strict_cosine", "onset_breakdown", "merge_breakdowns",
            "timing_error_ms", "play", "make_network"]
 
@@ -94,10 +96,64 @@ def train_cosine(target_bins: Tensor, produced: Tensor, cfg: DrumConfig, sigma: 
     return torch.where(nt == 0, 1.0 - (nm / (floor * bump)).clamp(max=1.0), cos)
 
 
+@dataclass(frozen=True)
+class PlantSpread:
+    """Domain randomisation of the training critic's plant (beyond the paper).
+
+    Each critic call splits its B windows into ``groups`` equal groups; every group is
+    played on its own plant: ``tau_s``, ``restitution`` and ``u_max`` of the nominal one
+    each scaled by an independent ``U[1 - spread, 1 + spread]``, and an actuation delay
+    drawn from ``{0, ..., max_delay_ms}``.  The N networks of one window always share its
+    plant, so Eq. 1-3 still compare like with like.  The draws are seeded by the bytes of
+    ``x``, so a critic call is a pure function of its inputs (resumed runs repeat them)."""
+
+    spread: float = 0.2
+    """Relative half-width of the uniform factors on tau, restitution and the command limit."""
+    max_delay_ms: int = 3
+    """Largest actuation delay drawn (ms)."""
+    groups: int = 16
+    """Plants per critic call (B must be a multiple)."""
+
+    def __post_init__(self) -> None:
+        if not 0 <= self.spread < 1:
+            raise ValueError(f"plant spread must be in [0, 1), got {self.spread!r}")
+        if self.max_delay_ms < 0 or self.groups < 1:
+            raise ValueError(f"plant max_delay_ms must be >= 0 and groups >= 1, got {self}")
+
+    def draw(self, nominal: PlantParams, x: Tensor) -> list[PlantParams]:
+        """``groups`` plants for the windows ``x: [B, in]`` (seeded by x's bytes)."""
+        gen = torch.Generator().manual_seed(zlib.crc32(x.detach().cpu().numpy().tobytes()))
+        f = 1 + self.spread * (2 * torch.rand(self.groups, 3, generator=gen, dtype=torch.float64) - 1)
+        delays = torch.randint(0, self.max_delay_ms + 1, (self.groups,), generator=gen)
+        return [dataclasses.replace(nominal, tau_s=nominal.tau_s * float(f[g, 0]),
+                                    restitution=nominal.restitution * float(f[g, 1]),
+                                    u_max=nominal.u_max * float(f[g, 2]), delay_ms=int(delays[g]))
+                for g in range(self.groups)]
+
+
+def _simulate_groups(state: StickState, u_ms: Tensor, cfg: DrumConfig, plants: list[PlantParams],
+                     n: int) -> tuple[Tensor, Tensor, Tensor]:
+    """``u_ms: [n * b, T]`` (network-major) played with window ``j`` of every network on
+    ``plants[j * len(plants) // b]``; returns ``phi, omega, loudness: [n * b, T]``."""
+    b = u_ms.shape[0] // n
+    size = b // len(plants)
+    out = [torch.empty(n, b, u_ms.shape[1]) for _ in range(3)]
+    phi0, omega0, u = state.phi.view(n, b), state.omega.view(n, b), u_ms.view(n, b, -1)
+    for g, p in enumerate(plants):
+        sl = slice(g * size, (g + 1) * size)
+        st = StickState(phi0[:, sl].reshape(-1), omega0[:, sl].reshape(-1), torch.zeros(n * size, p.delay_ms))
+        trace = simulate(st, u[:, sl].reshape(n * size, -1), cfg, p)
+        for o, t in zip(out, (trace.phi, trace.omega, trace.loudness), strict=True):
+            o[:, sl] = t.view(n, size, -1)
+    phi, omega, loud = (o.view(n * b, -1) for o in out)
+    return phi, omega, loud
+
+
 def make_critic(cfg: DrumConfig, kind: CriticKind = "dense", wide_sigma_ms: float = 20.0,
                 soft_height: float = 0.1, soft_sigma_ms: float = 3.0, soft_floor: float = 0.5,
                 soft_weight: float = 0.5, continuation_ms: int = 50, count_penalty: float = 0.25,
-                wide_weight: float = 1.0) -> Callable[[Tensor, Tensor], Tensor]:
+                wide_weight: float = 1.0, plant_spread: PlantSpread | None = None
+                ) -> Callable[[Tensor, Tensor], Tensor]:
     """Training critic ``critic(x: [B, 32], y: [N, B, 40]) -> [N, B]`` (higher is better).
 
     Each of the N * B command windows is played on the nominal plant from the state in x;
@@ -132,20 +188,28 @@ def make_critic(cfg: DrumConfig, kind: CriticKind = "dense", wide_sigma_ms: floa
         state = StickState(xs[:, 0] * cfg.phi_max, xs[:, 1] * cfg.command_scale,
                            torch.zeros(n * b, cfg.plant.delay_ms))
         u = commands_to_ms(y.reshape(n * b, k), cfg)
-        trace = simulate(state, torch.cat([u, u.new_zeros(n * b, continuation_ms)], -1), cfg)
+        u = torch.cat([u, u.new_zeros(n * b, continuation_ms)], -1)
+        if plant_spread is None:
+            trace = simulate(state, u, cfg)
+            phi, omega, loud = trace.phi, trace.omega, trace.loudness
+        else:
+            if b % plant_spread.groups:
+                raise ValueError(f"batch size {b} is not a multiple of the plant groups "
+                                 f"({plant_spread.groups}); change one of them")
+            phi, omega, loud = _simulate_groups(state, u, cfg, plant_spread.draw(cfg.plant, x), n)
         bins = xs[:, 2 : 2 + cfg.n_bins + continuation_ms // cfg.bin_ms]
         score = torch.zeros(n * b)
-        onsets = trace.onsets.to(y.dtype)
+        onsets = (loud > 0).to(y.dtype)
         if kind in ("plain", "dense"):
             score = score + train_cosine(bins, onsets, cfg, cfg.sigma_ms)
         if kind == "wide" or (kind == "dense" and wide_weight):
             weight = wide_weight if kind == "dense" else 1.0
             score = score + weight * train_cosine(bins, onsets, cfg, wide_sigma_ms)
         if kind in ("soft", "dense"):
-            soft = (-trace.omega).clamp_min(0) / cfg.command_scale * torch.exp(-trace.phi / soft_height)
+            soft = (-omega).clamp_min(0) / cfg.command_scale * torch.exp(-phi / soft_height)
             weight = soft_weight if kind == "dense" else 1.0
             score = score + weight * train_cosine(bins, soft, cfg, soft_sigma_ms, soft_floor)
-            score = score - count_penalty * (trace.onsets.sum(-1) - bins.sum(-1)).abs()
+            score = score - count_penalty * (onsets.sum(-1) - bins.sum(-1)).abs()
         return score.view(n, b)
 
     critic.__qualname__ = f"drum_critic[{kind}]"
