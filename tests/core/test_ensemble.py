@@ -19,9 +19,9 @@ class Residual(nn.Module):
         return x + self.b(torch.tanh(self.a(x)))
 
 
-def build(factory, backend: str, seed: int = 0, precision: str = "float32") -> StackedEnsemble:
+def build(factory, backend: str, seed: int = 0) -> StackedEnsemble:
     torch.manual_seed(seed)
-    return StackedEnsemble(factory, 3, backend, precision)  # type: ignore[arg-type]
+    return StackedEnsemble(factory, 3, backend)  # type: ignore[arg-type]
 
 
 def outputs_and_grads(ens: StackedEnsemble, x: torch.Tensor) -> tuple[torch.Tensor, dict]:
@@ -130,51 +130,3 @@ def test_fused_backward_matches_autograd_with_zero_rows_and_input_grad(act: nn.M
     for (k, p), q in zip(fused.params().items(), loop.params().values(), strict=True):
         torch.testing.assert_close(p.grad, q.grad, msg=k)
     torch.testing.assert_close(x1.grad, x2.grad)
-
-
-def deep_factory() -> nn.Module:
-    return nn.Sequential(nn.Linear(3, 64), nn.ReLU(), nn.Linear(64, 64), nn.ReLU(), nn.Linear(64, 64),
-                         nn.Tanh(), nn.Linear(64, 7), Affine(2.0, 0.1))
-
-
-def test_bf16_matches_fp32_within_bfloat16_rounding_and_keeps_dtypes() -> None:
-    fp32, bf16 = build(deep_factory, "fused"), build(deep_factory, "fused", precision="bfloat16")
-    x1 = torch.randn(40, 3, requires_grad=True)
-    x2 = x1.detach().clone().requires_grad_()
-    weights = torch.randn(3, 40, 7)
-    weights[1, :25] = 0  # uneven dead rows: the bf16 path pads the kept rows to 32
-    y1, y2 = fp32(x1), bf16(x2)
-    assert y2.dtype == torch.float32
-    assert (y1 - y2).abs().max() < 2e-2 * y1.abs().max()  # 8 mantissa bits inside, not 24
-    assert (y1 - y2).abs().max() > 0  # the hidden layers really ran in bf16
-    (y1 * weights).sum().backward()
-    (y2 * weights).sum().backward()
-    for (k, p), q in zip(fp32.params().items(), bf16.params().values(), strict=True):
-        assert q.grad is not None and q.grad.dtype == torch.float32, k
-        assert (p.grad - q.grad).norm() <= 0.1 * p.grad.norm(), k  # ReLU flips near 0 add to rounding
-    assert x2.grad is not None and x2.grad.dtype == torch.float32
-    assert (x1.grad - x2.grad).norm() <= 0.1 * x1.grad.norm()
-
-
-def test_bf16_first_and_last_layers_stay_full_precision() -> None:
-    """Inputs and outputs are not rounded to bfloat16: an input change far below
-    bf16's resolution (2**-8 relative) still moves the output, and a net with no
-    hidden-to-hidden layer is exactly the fp32 one."""
-    def shallow() -> nn.Module:
-        return nn.Sequential(nn.Linear(3, 16), nn.ReLU(), nn.Linear(16, 2))
-
-    a, b = build(shallow, "fused"), build(shallow, "fused", precision="bfloat16")
-    x = torch.randn(8, 3)
-    torch.testing.assert_close(a(x), b(x), rtol=0, atol=0)
-    deep = build(deep_factory, "fused", precision="bfloat16")
-    x = torch.full((1, 3), 0.7)
-    assert not torch.equal(deep(x), deep(x + 1e-4))
-
-
-def test_bf16_needs_the_fused_path() -> None:
-    with pytest.raises(ValueError, match="precision='bfloat16' runs only on the fused"):
-        StackedEnsemble(Residual, 3, "auto", "bfloat16")
-    with pytest.raises(ValueError, match="float32' or 'bfloat16'"):
-        StackedEnsemble(deep_factory, 3, "fused", "float16")  # type: ignore[arg-type]
-    net = StackedEnsemble(deep_factory, 3, "fused", "bfloat16").network(0)
-    assert all(p.dtype == torch.float32 for p in net.parameters())

@@ -16,12 +16,6 @@ Three ways to run the stack, all giving the same outputs and gradients:
 
 ``backend="auto"`` picks ``"fused"`` when the module is such an MLP and
 ``"vmap"`` otherwise.
-
-``precision="bfloat16"`` (beyond the paper, fused path only) runs the hidden-to-hidden
-matmuls in bfloat16, forward and backward, where a CPU with AMX (or a GPU's tensor
-cores) does them several times faster; the first and last layers, the parameters,
-their gradients and the optimiser stay in float32, and :meth:`network` always gives
-a float32 module (inference in full precision).
 """
 
 from __future__ import annotations
@@ -36,11 +30,9 @@ from torch.func import functional_call, stack_module_state, vmap
 
 from .fused_mlp import fused_mlp, supports_fused
 
-__all__ = ["Backend", "Precision", "StackedEnsemble", "EnsembleAverage", "is_fusable_mlp"]
+__all__ = ["Backend", "StackedEnsemble", "EnsembleAverage", "is_fusable_mlp"]
 
 Backend = Literal["auto", "fused", "vmap", "loop"]
-Precision = Literal["float32", "bfloat16"]
-_LOW: dict[str, torch.dtype | None] = {"float32": None, "bfloat16": torch.bfloat16}
 
 def is_fusable_mlp(module: nn.Module) -> bool:
     """True for ``nn.Sequential`` of ``nn.Linear`` (with bias) and parameter-free
@@ -72,15 +64,11 @@ class StackedEnsemble(nn.Module):
     """
 
     def __init__(
-        self, factory: Callable[[], nn.Module], n_networks: int, backend: Backend = "auto",
-        precision: Precision = "float32",
+        self, factory: Callable[[], nn.Module], n_networks: int, backend: Backend = "auto"
     ) -> None:
         super().__init__()
         if n_networks < 1:
             raise ValueError(f"n_networks must be >= 1, got {n_networks}")
-        if precision not in _LOW:
-            raise ValueError(f"precision must be 'float32' or 'bfloat16', got {precision!r}")
-        self.precision: Precision = precision
         members = [factory() for _ in range(n_networks)]
         for i, m in enumerate(members):
             if not isinstance(m, nn.Module):
@@ -135,12 +123,6 @@ class StackedEnsemble(nn.Module):
             )
         if backend == "auto":
             backend = "fused" if self._fusable else "vmap"
-        if self.precision != "float32" and backend != "fused":
-            raise ValueError(
-                f"precision={self.precision!r} runs only on the fused MLP path (an nn.Sequential "
-                f"of nn.Linear and element-wise activations), not backend={backend!r}; "
-                "use precision='float32'"
-            )
         self.backend = backend
 
     # -- forward paths ---------------------------------------------------------
@@ -155,8 +137,7 @@ class StackedEnsemble(nn.Module):
         # x: [B, in] -> [N, B, out]; per Linear, h = b + h @ W^T batched over N.
         if x.dim() != 2:
             raise ValueError(f"the fused MLP path takes inputs [B, in_features], got {tuple(x.shape)}")
-        return fused_mlp(x, self._fused_layers, [self.stacked[k] for k in self._fused_keys],
-                         _LOW[self.precision])
+        return fused_mlp(x, self._fused_layers, [self.stacked[k] for k in self._fused_keys])
 
     def _forward_vmap(self, x: Tensor) -> Tensor:
         def one(p: dict[str, Tensor], b: dict[str, Tensor], inp: Tensor) -> Tensor:

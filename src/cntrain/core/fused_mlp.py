@@ -70,36 +70,17 @@ def _mm(a: Tensor, b: Tensor, bias: Tensor | None = None) -> Tensor:
     return out
 
 
-def _low_linears(layers: tuple[nn.Module, ...], low: torch.dtype | None) -> list[torch.dtype | None]:
-    """Per ``nn.Linear`` in order: the dtype its matmuls run in (None = the input's).
-
-    With ``low`` set, the hidden-to-hidden layers use it; the first layer (which sees
-    the raw inputs) and the last (which writes the outputs) stay in full precision,
-    so neither the inputs nor the outputs are rounded to ``low``'s few mantissa bits."""
-    n_lin = sum(isinstance(m, nn.Linear) for m in layers)
-    return [low if low is not None and 0 < j < n_lin - 1 else None for j in range(n_lin)]
-
-
 class _FusedMLP(torch.autograd.Function):
     @staticmethod
-    def forward(ctx: FunctionCtx, x: Tensor, layers: tuple[nn.Module, ...], low: torch.dtype | None,
-                *params: Tensor) -> Tensor:
+    def forward(ctx: FunctionCtx, x: Tensor, layers: tuple[nn.Module, ...], *params: Tensor) -> Tensor:
         # x: [B, in] -> [N, B, out]; params: (w0, b0, w1, b1, ...) with w: [N, out, in], b: [N, out]
         n = params[0].shape[0]
-        dtypes = _low_linears(layers, low)
         h = x.unsqueeze(0).expand(n, *x.shape)
         saved = [h]  # saved[i] = input of layer i; saved[-1] = the output
-        weights: list[Tensor] = []  # each Linear's weight in the dtype its matmuls use
         k = 0
         for layer in layers:
             if isinstance(layer, nn.Linear):
                 w, b = params[k], params[k + 1]
-                dt = dtypes[k // 2] or w.dtype
-                w, b = w.to(dt), b.to(dt)
-                if h.dtype != dt:  # the stored input is the one the matmul used
-                    h = h.to(dt)
-                    saved[-1] = h
-                weights.append(w)
                 if h.shape[-1] == 1:  # an outer product: broadcasting beats a K=1 matmul
                     h = torch.addcmul(b.unsqueeze(1), h, w.transpose(1, 2))
                 else:
@@ -109,27 +90,20 @@ class _FusedMLP(torch.autograd.Function):
                 h = layer(h)
             saved.append(h)
         ctx.layers = layers  # type: ignore[attr-defined]
-        ctx.x_shape, ctx.x_dtype = x.shape, x.dtype  # type: ignore[attr-defined]
-        ctx.n_saved = len(saved)  # type: ignore[attr-defined]
-        ctx.save_for_backward(*saved, *weights, *params[1::2])
+        ctx.x_shape = x.shape  # type: ignore[attr-defined]
+        ctx.save_for_backward(*saved, *params)
         return h
 
     @staticmethod
     @once_differentiable
     def backward(ctx: Any, grad_y: Tensor) -> tuple[Tensor | None, ...]:
         layers: tuple[nn.Module, ...] = ctx.layers
-        saved = ctx.saved_tensors[: ctx.n_saved]
-        n_lin = (len(ctx.saved_tensors) - ctx.n_saved) // 2
-        weights = ctx.saved_tensors[ctx.n_saved : ctx.n_saved + n_lin]
-        biases = ctx.saved_tensors[ctx.n_saved + n_lin :]
+        saved = ctx.saved_tensors[: len(layers) + 1]
+        params = ctx.saved_tensors[len(layers) + 1 :]
         n, b = grad_y.shape[:2]
         g = grad_y
         live = (g != 0).flatten(2).any(-1)  # [N, B]
         c = int(live.sum(dim=1).max())
-        if any(w.dtype != grad_y.dtype for w in weights):
-            # oneDNN's low-precision matmuls build a kernel per shape (milliseconds each):
-            # round the kept rows up to a multiple of 32 so that a few shapes recur
-            c = min(b, -(-c // 32) * 32)
         idx: Tensor | None = None
         flat: Tensor | None = None
         if c < b:  # keep each network's live rows first (stable), pad with dead ones
@@ -146,17 +120,16 @@ class _FusedMLP(torch.autograd.Function):
 
         g = rows(g.contiguous())
 
-        grads: list[Tensor | None] = [None] * (2 * n_lin)
-        j = n_lin
+        grads: list[Tensor | None] = [None] * len(params)
+        k = len(params)
         first_linear = next(i for i, m in enumerate(layers) if isinstance(m, nn.Linear))
         for i in range(len(layers) - 1, -1, -1):
             layer = layers[i]
             if isinstance(layer, nn.Linear):
-                j -= 1
-                w, bias = weights[j], biases[j]
-                g = g.to(w.dtype)
-                grads[2 * j] = _mm(g.transpose(1, 2), rows(saved[i])).to(bias.dtype)  # [N, out, in]
-                grads[2 * j + 1] = g.sum(dim=1, dtype=bias.dtype)  # [N, out]
+                k -= 2
+                w = params[k]
+                grads[k] = _mm(g.transpose(1, 2), rows(saved[i]))  # [N, out, in]
+                grads[k + 1] = g.sum(dim=1)  # [N, out]
                 if i > first_linear or ctx.needs_input_grad[0]:
                     g = _mm(g, w)  # [N, C, in]
                 else:
@@ -167,20 +140,14 @@ class _FusedMLP(torch.autograd.Function):
                 g = g * _local_grad(layer, rows(saved[i + 1]))
         grad_x = None
         if ctx.needs_input_grad[0]:
-            g = g.to(ctx.x_dtype)
             if idx is not None:
                 g = torch.zeros(n, b, g.shape[-1], dtype=g.dtype).scatter_(
                     1, idx.unsqueeze(-1).expand_as(g), g)
             grad_x = g.sum(dim=0).reshape(ctx.x_shape)
-        return (grad_x, None, None, *grads)
+        return (grad_x, None, *grads)
 
 
-def fused_mlp(x: Tensor, layers: tuple[nn.Module, ...], params: list[Tensor],
-              low: torch.dtype | None = None) -> Tensor:
-    """Run N stacked MLPs: ``x: [B, in] -> [N, B, out]`` (``params`` in layer order).
-
-    ``low`` (e.g. ``torch.bfloat16``): dtype of the hidden-to-hidden matmuls, forward
-    and backward (see :func:`_low_linears`); parameters and their gradients stay in
-    their own dtype."""
-    out: Tensor = _FusedMLP.apply(x, layers, low, *params)
+def fused_mlp(x: Tensor, layers: tuple[nn.Module, ...], params: list[Tensor]) -> Tensor:
+    """Run N stacked MLPs: ``x: [B, in] -> [N, B, out]`` (``params`` in layer order)."""
+    out: Tensor = _FusedMLP.apply(x, layers, *params)
     return out

@@ -33,7 +33,7 @@ from tqdm.auto import tqdm
 
 from .checkpoint import FORMAT, VERSION, atomic_save, read_checkpoint
 from .critic import NonFinite, call_critic
-from .ensemble import Backend, EnsembleAverage, Precision, StackedEnsemble
+from .ensemble import Backend, EnsembleAverage, StackedEnsemble
 from .ranking import Distance, cnt_losses
 from .state import FitResult, History, TrainState
 
@@ -87,9 +87,6 @@ class CollaborativeTrainer:
         val_score: ``val_score(networks) -> [N]`` scores the networks themselves (e.g.
             closed-loop play) at every evaluation, instead of the mean critic score on
             ``val_inputs``; it decides each network's kept parameters and the curves.
-        precision: float32, or bfloat16 for the hidden-to-hidden matmuls of the fused MLP
-            path (beyond the paper; see :class:`~cntrain.core.ensemble.StackedEnsemble`).
-            Validation runs the same way; the networks returned are float32.
     """
 
     def __init__(
@@ -102,7 +99,6 @@ class CollaborativeTrainer:
         device: str | torch.device = "cpu", task: dict[str, Any] | None = None,
         distance: Distance = "l1",
         val_score: Callable[[list[nn.Module]], Sequence[float]] | None = None,
-        precision: Precision = "float32",
     ) -> None:
         if not isinstance(n_networks, int) or n_networks < 2:
             raise ValueError(f"n_networks must be an integer >= 2 (paper: 3), got {n_networks!r}")
@@ -135,7 +131,7 @@ class CollaborativeTrainer:
         self.task = task
         with torch.random.fork_rng(devices=[]):
             torch.manual_seed(seed)
-            self.ensemble = StackedEnsemble(model, n_networks, backend, precision).to(self.device)
+            self.ensemble = StackedEnsemble(model, n_networks, backend).to(self.device)
         try:
             self.opt = torch.optim.Adam(self.ensemble.parameters(), lr=lr, fused=True)
         except (RuntimeError, TypeError):  # fused Adam unavailable for this device/dtype
@@ -351,7 +347,7 @@ class CollaborativeTrainer:
                 "lr_final": self.lr_final, "warmup_steps": self.warmup,
                 "schedule_steps": self.schedule_steps, "nonfinite": self.nonfinite,
                 "selection": self.selection, "collapse_fraction": self.collapse_fraction,
-                "distance": self.distance, "precision": self.ensemble.precision}
+                "distance": self.distance}
 
     def save(self, path: str | Path) -> None:
         """Write the whole training state atomically (resumable with :meth:`restore`)."""
@@ -382,8 +378,7 @@ class CollaborativeTrainer:
         have been built with the same model factory and settings; ``fit`` then
         continues exactly where the saved run stopped."""
         ck = read_checkpoint(path)
-        older = {"distance": "l1", "precision": "float32"}  # what checkpoints made before these options used
-        mine, theirs = self.config(), {**older, **ck["config"]}
+        mine, theirs = self.config(), {"distance": "l1", **ck["config"]}  # older checkpoints: Eq. 1
         diff = {k: (theirs.get(k), v) for k, v in mine.items() if theirs.get(k) != v}
         if diff:
             raise ValueError(f"checkpoint {str(path)!r} was made with other settings "

@@ -27,7 +27,6 @@ from ..baselines.ik import train_oracle, train_partitioned
 from ..baselines.jacobian_ik import JacobianResult, jacobian_ik
 from ..baselines.supervised import train_supervised
 from ..core.checkpoint import FORMAT, VERSION, atomic_save, atomic_write_text
-from ..core.ensemble import Precision
 from ..core.ranking import Distance
 from ..core.trainer import CollaborativeTrainer
 from ..tasks import ik as task
@@ -103,8 +102,6 @@ class IKConfig:
     """Eq. 1's per-sample distance: l1 (paper) or l2 (squared, beyond the paper)."""
     selection: Literal["random", "best", "ensemble"] = "random"
     """CNT network kept for inference: random (paper), best (validation) or average."""
-    precision: Precision = "float32"
-    """CNT's hidden-to-hidden matmuls: float32 (paper) or bfloat16 (faster on AMX CPUs; see README)."""
     ensemble_joint: int = 0
     """Joint whose range splits the ensemble's training data (0 = right_j0, base yaw)."""
     ensemble_parts: int = 6
@@ -189,7 +186,7 @@ def run_size(cfg: IKConfig, chain: KinematicChain, width: int, x_val: Tensor, x_
         trainer = CollaborativeTrainer(
             lambda: task.make_network(chain, hidden, bounded=not raw), task.ik_critic(chain, bounded=not raw),
             n_networks=cfg.n_networks, seed=cfg.seed, selection=cfg.selection, quiet=cfg.quiet,
-            distance=cfg.distance, precision=cfg.precision,
+            distance=cfg.distance,
             log_dir=out / "tb" / f"cnt@{width}", task={"kind": "ik", "chain": chain.to_dict(), "raw": raw},
             **sched)
         res = trainer.fit(sample, max_steps=cfg.max_steps, val_inputs=x_val, eval_every=cfg.eval_every,
