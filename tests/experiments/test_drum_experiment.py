@@ -38,6 +38,15 @@ def test_writes_results_layout(tmp_path: Path) -> None:
     assert (out / "checkpoints" / "cnt.pt").is_file()
 
 
+def test_plant_spread_trains_and_is_reported(tmp_path: Path) -> None:
+    cfg = _tiny(tmp_path, plant_spread=0.2, plant_max_delay_ms=3, plant_groups=8, max_steps=4, eval_every=4,
+                replay_rounds=0)
+    exp.run(cfg)
+    table = (tmp_path / "run" / "table.md").read_text()
+    assert "training plants randomised" in table and "delay 0-3 ms, 8 per batch" in table
+    assert json.loads((tmp_path / "run" / "config.json").read_text())["plant_spread"] == 0.2
+
+
 @pytest.mark.parametrize("text, msg", [("100\n50\n", "line 2"), ("-1\n", "line 1: onset time -1"),
                                        ("x y\n", "line 1: cannot read 'x'")])
 def test_bad_rhythm_file_fails_before_any_work(tmp_path: Path, text: str, msg: str) -> None:
@@ -60,7 +69,9 @@ def test_empty_performance_is_scored_as_defined(tmp_path: Path) -> None:
 
 
 @pytest.mark.parametrize("bad", [{"n_networks": 1}, {"lr": 0.0}, {"test_duration_ms": 1100},
-                                 {"replay_rounds": -1}, {"critic": "nope"}, {"headroom": 0.9}])
+                                 {"replay_rounds": -1}, {"critic": "nope"}, {"headroom": 0.9},
+                                 {"plant_spread": 1.0}, {"plant_max_delay_ms": -1},
+                                 {"plant_spread": 0.2, "plant_groups": 5}])
 def test_bad_config_fails_before_any_work(tmp_path: Path, bad: dict) -> None:
     with pytest.raises(ValueError):
         exp.run(_tiny(tmp_path, **bad))
