@@ -33,6 +33,8 @@ def test_writes_results_layout(tiny_ik_run: dict) -> None:
 def test_only_some_methods(tmp_path: Path) -> None:
     doc = exp.run(exp.config_for("quick", out=tmp_path / "r", methods=("phi",), **TINY))
     assert set(doc["rows"]) == {"phi@8", "jacobian"}
+    steps = next(line for line in (tmp_path / "r" / "table.md").read_text().splitlines() if "Steps:" in line)
+    assert "phi" in steps and "CNT" not in steps and "ensemble" not in steps  # only what was trained
 
 
 def test_raw_ranking_still_reports_bounded_angles(tmp_path: Path) -> None:

@@ -236,6 +236,9 @@ def _table(rows: dict[str, dict[str, Any]], cfg: IKConfig, jac: JacobianResult, 
     view = {key: {**r, "mean_vs_jacobian_k": r[f"first{k}"].get("mean_vs_jacobian"),
                   "std_vs_jacobian_k": r[f"first{k}"].get("std_vs_jacobian")} for key, r in rows.items()}
     paper = {key: {"mean": p["mean"], "std": p["std"]} for key, p in PAPER.items()}
+    base = cfg.baseline_steps or cfg.max_steps
+    steps = {"cnt": f"CNT {cfg.max_steps}", "phi": f"phi {base}", "oracle": f"oracle {base}",
+             "ensemble": f"ensemble {cfg.ensemble_steps or base} per member"}
     notes = [
         f"budget `{cfg.budget}`, seed {cfg.seed}, {cfg.n_test} test targets (FK of uniform configurations, "
         f"seed 2019); 'ours mean/std' = distance from the end-effector to the target (cm); "
@@ -244,8 +247,7 @@ def _table(rows: dict[str, dict[str, Any]], cfg: IKConfig, jac: JacobianResult, 
         f"Jacobian IK (pytorch-kinematics PseudoInverseIK, position only, {cfg.jacobian_retries} starts from "
         f"the neutral pose then random, {cfg.jacobian_iterations} iterations, 1 mm): success "
         f"{100 * jac.success_rate:.2f}%, {1e3 * jac.seconds_per_solution:.3f} ms per solution.",
-        f"Steps: CNT {cfg.max_steps}, phi and oracle {cfg.baseline_steps or cfg.max_steps} each, ensemble "
-        f"{cfg.ensemble_steps or cfg.baseline_steps or cfg.max_steps} per member; batch {cfg.batch_size}, "
+        "Steps: " + ", ".join(steps[m] for m in cfg.methods) + f"; batch {cfg.batch_size}, "
         f"Adam {cfg.lr:g} {cfg.lr_schedule}"
         + (f" -> {cfg.lr_final:g}" if cfg.lr_schedule == "cosine" else "")
         + f", Eq. 1-3 on {cfg.rank_on} outputs"
