@@ -255,8 +255,7 @@ def make_trainer(cfg: DrumExperimentConfig) -> CollaborativeTrainer:
     """The CNT trainer of a run (networks, critic, schedule and validation from ``cfg``),
     before any training: :func:`run` trains it; a finished run's checkpoint restores into it."""
     tcfg = cfg.task
-    spread = (task.PlantSpread(cfg.plant_spread, cfg.plant_max_delay_ms, cfg.plant_groups)
-              if cfg.plant_spread or cfg.plant_max_delay_ms else None)
+    spread = task.PlantSpread.unless_nominal(cfg.plant_spread, cfg.plant_max_delay_ms, cfg.plant_groups)
     critic = task.make_critic(tcfg, cfg.critic, soft_weight=cfg.soft_weight, count_penalty=cfg.count_penalty,
                               continuation_ms=cfg.continuation_ms, wide_weight=cfg.wide_weight,
                               plant_spread=spread)

@@ -8,7 +8,7 @@ from typing import Any
 
 import numpy as np
 
-from ..tasks.drum import Playback
+from ..tasks.drum import PlantSpread, Playback
 from ..tasks.drum_material import Rhythm
 from ..tasks.drum_plant import DrumConfig
 
@@ -46,15 +46,14 @@ def table(results: dict[str, Any]) -> str:
                      _f(PAPER["cnt"]["sim"], 2) if cnt else "—", _f(PAPER["cnt"]["real"], 2) if cnt else "—"]
         lines.append("| " + " | ".join(cells) + " |")
     perf = results["performance"]
+    spread = PlantSpread.unless_nominal(cfg.plant_spread, cfg.plant_max_delay_ms, cfg.plant_groups)
     lines += [
         "",
         f"- budget `{results['budget']}`: {results['steps']} steps ({results['samples_seen']} windows), "
         f"stop: {results['stop_reason']}, training {results['train_wall_s']:.0f} s, total "
         f"{results['wall_s']:.0f} s; network `{cfg.network}` {list(cfg.hidden)}, batch {cfg.batch_size}, "
         f"critic `{cfg.critic}`, validation `{cfg.validation}`, headroom {cfg.headroom:g}"
-        + (f", training plants randomised (tau, restitution, limit x U[{1 - cfg.plant_spread:g}, "
-           f"{1 + cfg.plant_spread:g}], delay 0-{cfg.plant_max_delay_ms} ms, {cfg.plant_groups} per batch)"
-           if cfg.plant_spread or cfg.plant_max_delay_ms else "")
+        + (f", training plants randomised ({spread.describe()})" if spread else "")
         + "; "
         f"inference network (paper: one at random): {results['chosen']}.",
         f"- sim: {results['sim_set']['random']} held-out playable random rhythms + "

@@ -120,6 +120,15 @@ class PlantSpread:
         if self.max_delay_ms < 0 or self.groups < 1:
             raise ValueError(f"plant max_delay_ms must be >= 0 and groups >= 1, got {self}")
 
+    @staticmethod
+    def unless_nominal(spread: float, max_delay_ms: int, groups: int) -> PlantSpread | None:
+        """The randomisation, or None when it leaves the plant nominal (no spread, no delay)."""
+        return PlantSpread(spread, max_delay_ms, groups) if spread or max_delay_ms else None
+
+    def describe(self) -> str:
+        return (f"tau, restitution, limit x U[{1 - self.spread:g}, {1 + self.spread:g}], "
+                f"delay 0-{self.max_delay_ms} ms, {self.groups} per batch")
+
     def draw(self, nominal: PlantParams, x: Tensor) -> list[PlantParams]:
         """``groups`` plants for the windows ``x: [B, in]`` (seeded by x's bytes)."""
         gen = torch.Generator().manual_seed(zlib.crc32(x.detach().cpu().numpy().tobytes()))
