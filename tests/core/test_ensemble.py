@@ -2,6 +2,7 @@ import pytest
 import torch
 from torch import nn
 
+from cntrain.core import fused_mlp
 from cntrain.core.ensemble import EnsembleAverage, StackedEnsemble, is_fusable_mlp
 from cntrain.core.ranking import cnt_losses
 from cntrain.nets import Affine, mlp
@@ -114,7 +115,11 @@ ACTIVATIONS = [nn.ReLU(), nn.Tanh(), nn.Sigmoid(), nn.LeakyReLU(0.1), nn.Hardtan
 
 @pytest.mark.parametrize("act", ACTIVATIONS)
 @pytest.mark.parametrize("d_in", [1, 3])
-def test_fused_backward_matches_autograd_with_zero_rows_and_input_grad(act: nn.Module, d_in: int) -> None:
+@pytest.mark.parametrize("small_work", [0, 1 << 40], ids=["per-network-mm-live-rows", "bmm-all-rows"])
+def test_fused_backward_matches_autograd_with_zero_rows_and_input_grad(
+    act: nn.Module, d_in: int, small_work: int, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    monkeypatch.setattr(fused_mlp, "SMALL_WORK", small_work)  # both paths of the fused stack
     def factory() -> nn.Module:  # the activation module is shared, as users often write it
         return nn.Sequential(Affine(2.0, 0.1), nn.Linear(d_in, 6), act, nn.Linear(6, 6), act,
                              nn.Linear(6, 2))

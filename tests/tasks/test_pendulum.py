@@ -143,3 +143,29 @@ def test_reset_states_follow_gymnasium_reset_ranges() -> None:
     th, w = pend.obs_to_state(pend.reset_states(2000, torch.Generator().manual_seed(0)))
     assert float(w.abs().max()) <= 1.0 and float(th.abs().max()) <= math.pi
     assert float(th.abs().max()) > 3.0
+
+
+@pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
+@pytest.mark.parametrize("order", ["v1", "v0"])
+def test_compiled_rollout_matches_the_torch_loop(dtype: torch.dtype, order: str) -> None:
+    dyn = pend.PendulumDynamics(order=order)  # type: ignore[arg-type]
+    gen = torch.Generator().manual_seed(0)
+    x = pend.sample_states(64, gen, max_angle=2 * math.pi, max_speed=8.0).to(dtype)
+    y = (torch.rand(3, 64, 25, generator=gen) * 8 - 4).to(dtype)  # torques past +-2: the clip
+    fast, ref = pend.rollout(x, y, dyn), pend.rollout_loop(x, y, dyn)
+    tol = 1e-6 if dtype == torch.float32 else 1e-12  # relative; float32 sums 25 rewards
+    for a, b in zip(fast, ref, strict=True):
+        assert a.shape == (3, 64) and a.dtype == dtype
+        torch.testing.assert_close(a, b, rtol=tol, atol=tol * float(b.abs().max()))
+    assert float(ref[2].abs().max()) == pytest.approx(8.0)  # the speed limit was reached
+
+
+def test_rollout_keeps_gradients_through_the_torch_path() -> None:
+    x = pend.sample_states(5, torch.Generator().manual_seed(1))
+    y = torch.zeros(2, 5, 25, requires_grad=True)
+    total = pend.rollout(x, y)[0]
+    assert total.requires_grad
+    total.sum().backward()
+    assert y.grad is not None and bool(torch.isfinite(y.grad).all()) and float(y.grad.abs().sum()) > 0
+    with torch.no_grad():
+        torch.testing.assert_close(pend.rollout(x, y)[0], total.detach(), rtol=1e-6, atol=1e-4)

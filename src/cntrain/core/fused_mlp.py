@@ -55,6 +55,18 @@ def supports_fused(layer: nn.Module) -> bool:
     )
 
 
+SMALL_WORK = 1 << 20
+"""Below this many multiply-adds per network and layer (rows x in x out, largest layer)
+the stack runs as one ``bmm`` per layer and the backward keeps every row: for such small
+products the per-call overhead of the per-network ``mm``s and of compacting the live rows
+costs more than the arithmetic they save."""
+
+
+def _bmm(a: Tensor, b: Tensor, bias: Tensor | None = None) -> Tensor:
+    """``a @ b (+ bias)`` batched over N in one call: ``[N, m, k] @ [N, k, p] -> [N, m, p]``."""
+    return torch.bmm(a, b) if bias is None else torch.baddbmm(bias, a, b)
+
+
 def _mm(a: Tensor, b: Tensor, bias: Tensor | None = None) -> Tensor:
     """Batched ``a @ b (+ bias)``: ``[N, m, k] @ [N, k, p] -> [N, m, p]``.
 
@@ -75,6 +87,8 @@ class _FusedMLP(torch.autograd.Function):
     def forward(ctx: FunctionCtx, x: Tensor, layers: tuple[nn.Module, ...], *params: Tensor) -> Tensor:
         # x: [B, in] -> [N, B, out]; params: (w0, b0, w1, b1, ...) with w: [N, out, in], b: [N, out]
         n = params[0].shape[0]
+        small = x.shape[0] * max(w.shape[1] * w.shape[2] for w in params[::2]) < SMALL_WORK
+        mm = _bmm if small else _mm
         h = x.unsqueeze(0).expand(n, *x.shape)
         saved = [h]  # saved[i] = input of layer i; saved[-1] = the output
         k = 0
@@ -84,13 +98,14 @@ class _FusedMLP(torch.autograd.Function):
                 if h.shape[-1] == 1:  # an outer product: broadcasting beats a K=1 matmul
                     h = torch.addcmul(b.unsqueeze(1), h, w.transpose(1, 2))
                 else:
-                    h = _mm(h, w.transpose(1, 2), b)
+                    h = mm(h, w.transpose(1, 2), b.unsqueeze(1) if small else b)
                 k += 2
             else:
                 h = layer(h)
             saved.append(h)
         ctx.layers = layers  # type: ignore[attr-defined]
         ctx.x_shape = x.shape  # type: ignore[attr-defined]
+        ctx.small = small  # type: ignore[attr-defined]
         ctx.save_for_backward(*saved, *params)
         return h
 
@@ -102,11 +117,13 @@ class _FusedMLP(torch.autograd.Function):
         params = ctx.saved_tensors[len(layers) + 1 :]
         n, b = grad_y.shape[:2]
         g = grad_y
-        live = (g != 0).flatten(2).any(-1)  # [N, B]
-        c = int(live.sum(dim=1).max())
+        small: bool = ctx.small
+        mm = _bmm if small else _mm
         idx: Tensor | None = None
         flat: Tensor | None = None
-        if c < b:  # keep each network's live rows first (stable), pad with dead ones
+        live = None if small else (g != 0).flatten(2).any(-1)  # [N, B]
+        c = b if live is None else int(live.sum(dim=1).max())
+        if live is not None and c < b:  # keep each network's live rows first (stable), pad with dead ones
             idx = torch.sort((~live).to(torch.uint8), dim=1, stable=True).indices[:, :c]  # [N, C]
             flat = (idx + torch.arange(n).unsqueeze(1) * b).reshape(-1)  # rows of [N*B, ...]
 
@@ -128,10 +145,10 @@ class _FusedMLP(torch.autograd.Function):
             if isinstance(layer, nn.Linear):
                 k -= 2
                 w = params[k]
-                grads[k] = _mm(g.transpose(1, 2), rows(saved[i]))  # [N, out, in]
+                grads[k] = mm(g.transpose(1, 2), rows(saved[i]))  # [N, out, in]
                 grads[k + 1] = g.sum(dim=1)  # [N, out]
                 if i > first_linear or ctx.needs_input_grad[0]:
-                    g = _mm(g, w)  # [N, C, in]
+                    g = mm(g, w)  # [N, C, in]
                 else:
                     break  # nothing below needs a gradient
             elif isinstance(layer, nn.ReLU):

@@ -28,7 +28,7 @@ import torch
 from .. import __version__
 from ..baselines.gradient_oracle import train_gradient_oracle
 from ..baselines.pendulum_control import CEMPlanner, DPController
-from ..core.checkpoint import FORMAT, VERSION, atomic_save, atomic_write_text
+from ..core.checkpoint import FORMAT, VERSION, atomic_save, atomic_write_text, load
 from ..core.trainer import CollaborativeTrainer
 from ..tasks import pendulum as task
 from .common import plot_curves, prepare_out, write_json
@@ -124,13 +124,19 @@ class PendulumConfig:
     (episodes), or at its best mean 25-step validation critic (critic; the trainer's default)."""
     n_val_episodes: int = 500
     """Simulated validation episodes for select_by=episodes (reset-like states, validation seed)."""
-    terminal_value: Literal["none", "dp"] = "none"
+    terminal_value: Literal["none", "dp", "rollout"] = "none"
     """Beyond the paper: add a terminal value to the critic; dp = the DP grid's optimal value with
-    terminal_steps_to_go steps left (model-based, needs the 2-D state grid)."""
+    terminal_steps_to_go steps left (model-based, needs the 2-D state grid); rollout = the return
+    of the terminal_policy network flown closed loop (re-planning every apply steps) for
+    terminal_steps_to_go more steps from where the plan ends."""
+    terminal_policy: Path | None = None
+    """With terminal_value=rollout: a policy.pt (or cnt.pt) of an earlier pendulum run whose kept
+    network is the base controller."""
     init_from: Path | None = None
     """Start CNT from the networks of this checkpoint (e.g. fine-tune a 25-step policy on a new critic)."""
     terminal_steps_to_go: int = 175
-    """Steps to go of the DP value used as terminal value (200 - horizon: after the first plan)."""
+    """Steps the terminal value covers after the plan (200 - horizon: the rest of an episode after
+    its first plan); with rollout a multiple of apply."""
     replan_every_step: bool = True
     """Also score the CNT networks re-planning after every torque (beyond the paper: rows thetaK_replan1)."""
     sb3_dir: Path | None = None
@@ -194,7 +200,13 @@ def validate(cfg: PendulumConfig) -> None:
             "planner population > 1, iterations >= 1",
         ),
         (len(cfg.dp_grid) == 3 and min(cfg.dp_grid) >= 3, "--dp-grid needs three sizes >= 3"),
-        (cfg.terminal_value in ("none", "dp"), "--terminal-value must be none or dp"),
+        (cfg.terminal_value in ("none", "dp", "rollout"), "--terminal-value must be none, dp or rollout"),
+        ((cfg.terminal_value == "rollout") == (cfg.terminal_policy is not None),
+         "--terminal-value rollout needs --terminal-policy CK (and --terminal-policy needs it)"),
+        (cfg.terminal_value != "rollout" or cfg.terminal_steps_to_go % cfg.apply == 0,
+         "--terminal-steps-to-go must be a multiple of --apply with --terminal-value rollout"),
+        (cfg.terminal_policy is None or cfg.terminal_policy.is_file(),
+         f"--terminal-policy {cfg.terminal_policy}: no such file (a policy.pt of an earlier pendulum run)"),
         (cfg.rank_on in ("torques", "raw"), "--rank-on must be torques or raw"),
         (cfg.select_by in ("episodes", "critic"), "--select-by must be episodes or critic"),
         (cfg.n_val_episodes >= 1, "--n-val-episodes must be >= 1"),
@@ -244,6 +256,9 @@ def _train(cfg: PendulumConfig, out: Path, dp: DPController | None) -> dict[str,
     terminal = None
     if dp is not None and cfg.terminal_value == "dp":
         terminal = dp.terminal(cfg.terminal_steps_to_go)
+    if cfg.terminal_value == "rollout" and cfg.terminal_policy is not None:
+        base = load(cfg.terminal_policy)
+        terminal = task.rollout_value(base, cfg.terminal_steps_to_go, cfg.apply)
     critic = task.make_critic(terminal=terminal)  # x: [B, 3], y: [..., B, H] -> [..., B]
     x_val = task.sample_states(
         cfg.n_val, torch.Generator().manual_seed(1_000_003 + cfg.seed), max_speed=cfg.train_speed

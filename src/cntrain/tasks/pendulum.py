@@ -21,13 +21,15 @@ from dataclasses import dataclass
 from typing import Literal
 
 import gymnasium as gym
+import numba
 import numpy as np
 import torch
 from torch import Tensor
 
 __all__ = ["PendulumDynamics", "angle_normalize", "obs_to_state", "state_to_obs", "step", "rollout",
-           "make_critic", "sample_states", "Planner", "run_episodes", "network_planner", "summarize",
-           "make_policy", "bound_torques", "reset_states", "simulate_episodes", "visited_states"]
+           "rollout_loop", "make_critic", "rollout_value", "sample_states", "Planner", "run_episodes",
+           "network_planner", "summarize", "make_policy", "bound_torques", "reset_states",
+           "simulate_episodes", "visited_states"]
 
 
 @dataclass(frozen=True)
@@ -86,7 +88,66 @@ def rollout(obs: Tensor, actions: Tensor, dyn: PendulumDynamics = PendulumDynami
     """Apply ``actions: [..., B, H]`` from ``obs: [B, 3]`` (broadcast over leading dims).
 
     Returns ``(returns [..., B], th [..., B], thdot [..., B])``: the summed rewards
-    of the H steps and the state after them."""
+    of the H steps and the state after them.  CPU float32/float64 tensors that need
+    no gradient (the CNT critic, the CEM planner) run the compiled kernel
+    :func:`_rollout_kernel`; anything else (the gradient oracle's backward, other
+    devices) runs :func:`rollout_loop`, the torch reference it is tested against."""
+    if (obs.device.type == "cpu" and actions.device.type == "cpu" and obs.dtype == actions.dtype
+            and actions.dtype in (torch.float32, torch.float64) and actions.dim() >= 2
+            and not (torch.is_grad_enabled() and (obs.requires_grad or actions.requires_grad))):
+        th, thdot = obs_to_state(obs.detach())
+        return _rollout_compiled(th, thdot, actions, dyn)
+    return rollout_loop(obs, actions, dyn)
+
+
+def _rollout_compiled(th: Tensor, thdot: Tensor, actions: Tensor, dyn: PendulumDynamics
+                      ) -> tuple[Tensor, Tensor, Tensor]:
+    """The kernel on states ``th, thdot`` (broadcast to ``actions.shape[:-1]``), ``actions: [..., H]``."""
+    lead = actions.shape[:-1]
+    th = th.expand(lead).contiguous().reshape(-1)
+    thdot = thdot.expand(lead).contiguous().reshape(-1)
+    u = actions.detach().contiguous().reshape(-1, actions.shape[-1])
+    total, th_end, thdot_end = (torch.empty_like(th) for _ in range(3))
+    f = np.float32 if actions.dtype == torch.float32 else np.float64
+    _rollout_kernel(th.numpy(), thdot.numpy(), u.numpy(), f(3 * dyn.g / (2 * dyn.length)),
+                    f(3.0 / (dyn.m * dyn.length**2)), f(dyn.dt), f(dyn.max_speed), f(dyn.max_torque),
+                    dyn.order == "v0", f(math.pi), f(0.1), f(0.001), total.numpy(), th_end.numpy(),
+                    thdot_end.numpy())
+    return total.view(lead), th_end.view(lead), thdot_end.view(lead)
+
+
+@numba.njit(cache=True, nogil=True)
+def _rollout_kernel(th0: np.ndarray, thdot0: np.ndarray, u: np.ndarray, g_coef: np.floating,
+                    u_coef: np.floating, dt: np.floating, max_speed: np.floating, max_torque: np.floating,
+                    v0: bool, pi: np.floating, c_speed: np.floating, c_torque: np.floating,
+                    total: np.ndarray, th_end: np.ndarray, thdot_end: np.ndarray) -> None:
+    """:func:`step` H times for each of M rows, in the inputs' precision:
+    ``th0, thdot0: [M]``, ``u: [M, H]`` -> writes ``total, th_end, thdot_end: [M]``.
+    The constants come in as scalars of that precision, so float32 stays float32."""
+    m, h = u.shape
+    two_pi = pi + pi
+    for i in range(m):
+        th, w = th0[i], thdot0[i]
+        acc = w - w  # zero of the row's type
+        for k in range(h):
+            a = min(max(u[i, k], -max_torque), max_torque)
+            shifted = th + pi
+            wrapped = shifted - two_pi * np.floor(shifted / two_pi) - pi  # angle_normalize
+            acc = acc - (wrapped * wrapped + c_speed * (w * w) + c_torque * (a * a))
+            w = w + (g_coef * np.sin(th) + u_coef * a) * dt
+            if v0:
+                th = th + w * dt
+                w = min(max(w, -max_speed), max_speed)
+            else:
+                w = min(max(w, -max_speed), max_speed)
+                th = th + w * dt
+        total[i], th_end[i], thdot_end[i] = acc, th, w
+
+
+def rollout_loop(obs: Tensor, actions: Tensor, dyn: PendulumDynamics = PendulumDynamics()
+                 ) -> tuple[Tensor, Tensor, Tensor]:
+    """:func:`rollout` as a loop of batched torch steps (any device and dtype,
+    differentiable): the reference the compiled kernel is tested against."""
     th, thdot = obs_to_state(obs)
     th = th.expand(actions.shape[:-1])
     thdot = thdot.expand(actions.shape[:-1])
@@ -112,6 +173,32 @@ def make_critic(
         return total if terminal is None else total + terminal(th, thdot).to(total.dtype)
 
     return pendulum_return
+
+
+def rollout_value(policy: torch.nn.Module, steps: int, apply: int = 5,
+                  dyn: PendulumDynamics = PendulumDynamics()) -> Callable[[Tensor, Tensor], Tensor]:
+    """A terminal value for :func:`make_critic` (beyond the paper): the return of a fixed
+    base ``policy`` (``[B, 3] -> [B, >= apply]`` torques) flown closed loop for ``steps``
+    more steps from the state a plan ends in, re-planning every ``apply`` steps as at test
+    time: ``(th [...], thdot [...]) -> [...]``.  Scoring a plan by its H rewards plus
+    this value ranks plans by what the base controller can make of where they leave
+    the pendulum (a rollout policy-improvement step); it is a real return of a real
+    controller on the true dynamics, with no value-function grid to exploit."""
+    if steps < 0 or apply < 1 or steps % apply:
+        raise ValueError(f"rollout_value: steps={steps} must be >= 0 and a multiple of apply={apply}")
+
+    @torch.no_grad()
+    def value(th: Tensor, thdot: Tensor) -> Tensor:
+        shape, dtype = th.shape, th.dtype
+        th, thdot = th.reshape(-1).float(), thdot.reshape(-1).float()  # [M]
+        total = torch.zeros_like(th)
+        for _ in range(steps // apply):
+            plan = policy(state_to_obs(th, thdot))[:, :apply].contiguous()  # [M, apply]
+            ret, th, thdot = _rollout_compiled(th, thdot, plan, dyn)
+            total += ret
+        return total.view(shape).to(dtype)
+
+    return value
 
 
 def sample_states(batch_size: int, generator: torch.Generator, max_angle: float = math.pi,
