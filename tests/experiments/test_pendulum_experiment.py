@@ -66,6 +66,10 @@ def test_same_seed_same_rows(tmp_path: Path) -> None:
         ({"lr_final": 1.0}, "lr-final"),
         ({"train_states": "visited", "select_by": "critic"}, "select-by episodes"),
         ({"train_states": "reset", "mix_fraction": 1.0}, "mix-fraction"),
+        ({"terminal_value": "rollout"}, "needs --terminal-policy"),
+        ({"terminal_value": "learned", "terminal_policy": Path("no/such/policy.pt")}, "no such file"),
+        ({"terminal_policy": Path("policy.pt")}, "needs --terminal-policy"),
+        ({"terminal_weight": 0.0}, "terminal-weight"),
     ],
 )
 def test_bad_config_fails_before_any_work(tmp_path: Path, override: dict[str, object], message: str) -> None:
@@ -79,6 +83,18 @@ def test_terminal_value_and_raw_ranking_options_run(tmp_path: Path) -> None:
     doc = exp.run(exp.config_for("quick", out=tmp_path / "t", terminal_value="dp", rank_on="raw", **kw))
     assert doc["train_wall_s"]["dp"] > 0 and "dp" not in doc["rows"]  # built for the critic, not scored
     assert all(doc["rows"][k]["mean"] < 0 for k in ("theta1", "oracle"))
+
+
+@pytest.mark.parametrize("kind", ["rollout", "learned"])
+def test_rollout_and_learned_terminal_values_fine_tune_an_earlier_run(tmp_path: Path, kind: str) -> None:
+    kw = {**TINY, "episodes": (3,), "methods": ("cnt",)}
+    first = tmp_path / "base"
+    exp.run(exp.config_for("quick", out=first, **kw))
+    doc = exp.run(exp.config_for(
+        "quick", out=tmp_path / kind, terminal_value=kind, terminal_policy=first / "checkpoints" / "policy.pt",
+        init_from=first / "checkpoints" / "cnt.pt", terminal_steps_to_go=25, terminal_weight=0.5, **kw))
+    assert all(doc["rows"][f"theta{i}"]["mean"] < 0 for i in (1, 2, 3))
+    assert (tmp_path / kind / "terminal_value_fit.json").is_file() == (kind == "learned")
 
 
 def test_sb3_dir_is_reused_and_checked(tmp_path: Path) -> None:

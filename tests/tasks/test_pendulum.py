@@ -169,3 +169,25 @@ def test_rollout_keeps_gradients_through_the_torch_path() -> None:
     assert y.grad is not None and bool(torch.isfinite(y.grad).all()) and float(y.grad.abs().sum()) > 0
     with torch.no_grad():
         torch.testing.assert_close(pend.rollout(x, y)[0], total.detach(), rtol=1e-6, atol=1e-4)
+
+
+def test_rollout_value_is_the_base_controllers_closed_loop_return() -> None:
+    torch.manual_seed(0)
+    base = pend.make_policy()
+    obs = pend.sample_states(32, torch.Generator().manual_seed(2))
+    th, thdot = pend.obs_to_state(obs)
+    value = pend.rollout_value(base, 50)(th.view(4, 8), thdot.view(4, 8))  # any leading shape
+    assert value.shape == (4, 8)
+    expected = pend.simulate_episodes(base, obs, steps=50).float()
+    torch.testing.assert_close(value.reshape(-1), expected, rtol=1e-5, atol=1e-3)
+    with pytest.raises(ValueError, match="multiple of apply"):
+        pend.rollout_value(base, 52)
+
+
+def test_fit_value_learns_the_rollout_returns() -> None:
+    torch.manual_seed(0)
+    base = pend.make_policy()
+    value, report = pend.fit_value(base, 25, n_states=4096, fit_steps=300, batch_size=256)
+    assert report["heldout_rmse"] < 0.8 * report["target_std"]  # a constant would give the std
+    th, thdot = torch.zeros(2, 3), torch.zeros(2, 3)
+    assert value(th, thdot).shape == (2, 3)

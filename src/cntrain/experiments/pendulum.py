@@ -124,14 +124,17 @@ class PendulumConfig:
     (episodes), or at its best mean 25-step validation critic (critic; the trainer's default)."""
     n_val_episodes: int = 500
     """Simulated validation episodes for select_by=episodes (reset-like states, validation seed)."""
-    terminal_value: Literal["none", "dp", "rollout"] = "none"
+    terminal_value: Literal["none", "dp", "rollout", "learned"] = "none"
     """Beyond the paper: add a terminal value to the critic; dp = the DP grid's optimal value with
     terminal_steps_to_go steps left (model-based, needs the 2-D state grid); rollout = the return
     of the terminal_policy network flown closed loop (re-planning every apply steps) for
-    terminal_steps_to_go more steps from where the plan ends."""
+    terminal_steps_to_go more steps from where the plan ends; learned = a smooth MLP fitted to
+    those rollout returns (tasks.pendulum.fit_value)."""
     terminal_policy: Path | None = None
-    """With terminal_value=rollout: a policy.pt (or cnt.pt) of an earlier pendulum run whose kept
-    network is the base controller."""
+    """With terminal_value rollout or learned: a policy.pt (or cnt.pt) of an earlier pendulum run
+    whose kept network is the base controller."""
+    terminal_weight: float = 1.0
+    """Factor on the terminal value in the critic (1: the plain sum of return and value)."""
     init_from: Path | None = None
     """Start CNT from the networks of this checkpoint (e.g. fine-tune a 25-step policy on a new critic)."""
     terminal_steps_to_go: int = 175
@@ -200,11 +203,13 @@ def validate(cfg: PendulumConfig) -> None:
             "planner population > 1, iterations >= 1",
         ),
         (len(cfg.dp_grid) == 3 and min(cfg.dp_grid) >= 3, "--dp-grid needs three sizes >= 3"),
-        (cfg.terminal_value in ("none", "dp", "rollout"), "--terminal-value must be none, dp or rollout"),
-        ((cfg.terminal_value == "rollout") == (cfg.terminal_policy is not None),
-         "--terminal-value rollout needs --terminal-policy CK (and --terminal-policy needs it)"),
-        (cfg.terminal_value != "rollout" or cfg.terminal_steps_to_go % cfg.apply == 0,
-         "--terminal-steps-to-go must be a multiple of --apply with --terminal-value rollout"),
+        (cfg.terminal_value in ("none", "dp", "rollout", "learned"),
+         "--terminal-value must be none, dp, rollout or learned"),
+        ((cfg.terminal_value in ("rollout", "learned")) == (cfg.terminal_policy is not None),
+         "--terminal-value rollout|learned needs --terminal-policy CK (and --terminal-policy one of them)"),
+        (cfg.terminal_value not in ("rollout", "learned") or cfg.terminal_steps_to_go % cfg.apply == 0,
+         "--terminal-steps-to-go must be a multiple of --apply with --terminal-value rollout|learned"),
+        (cfg.terminal_weight > 0 and math.isfinite(cfg.terminal_weight), "--terminal-weight must be > 0"),
         (cfg.terminal_policy is None or cfg.terminal_policy.is_file(),
          f"--terminal-policy {cfg.terminal_policy}: no such file (a policy.pt of an earlier pendulum run)"),
         (cfg.rank_on in ("torques", "raw"), "--rank-on must be torques or raw"),
@@ -251,14 +256,21 @@ def _sampler(cfg: PendulumConfig, visited: torch.Tensor | None = None
 def _train(cfg: PendulumConfig, out: Path, dp: DPController | None) -> dict[str, Any]:
     """Train CNT and the oracle (as configured); returns networks, histories, wall times.
 
-    Both maximise the same score: the H-step return (plus the DP terminal value with
-    ``terminal_value="dp"``); CNT only ranks it, the oracle backpropagates through it."""
+    Both maximise the same score: the H-step return (plus ``terminal_weight`` x the terminal
+    value of ``terminal_value``, if any); CNT only ranks it, the oracle backpropagates through it."""
     terminal = None
     if dp is not None and cfg.terminal_value == "dp":
         terminal = dp.terminal(cfg.terminal_steps_to_go)
-    if cfg.terminal_value == "rollout" and cfg.terminal_policy is not None:
+    if cfg.terminal_value in ("rollout", "learned") and cfg.terminal_policy is not None:
         base = load(cfg.terminal_policy)
-        terminal = task.rollout_value(base, cfg.terminal_steps_to_go, cfg.apply)
+        if cfg.terminal_value == "rollout":
+            terminal = task.rollout_value(base, cfg.terminal_steps_to_go, cfg.apply)
+        else:
+            terminal, got_fit = task.fit_value(base, cfg.terminal_steps_to_go, cfg.apply, seed=cfg.seed)
+            write_json(out / "terminal_value_fit.json", got_fit)
+    if terminal is not None and cfg.terminal_weight != 1.0:
+        value, weight = terminal, cfg.terminal_weight
+        terminal = lambda th, thdot: weight * value(th, thdot)  # noqa: E731
     critic = task.make_critic(terminal=terminal)  # x: [B, 3], y: [..., B, H] -> [..., B]
     x_val = task.sample_states(
         cfg.n_val, torch.Generator().manual_seed(1_000_003 + cfg.seed), max_speed=cfg.train_speed

@@ -27,8 +27,8 @@ import torch
 from torch import Tensor
 
 __all__ = ["PendulumDynamics", "angle_normalize", "obs_to_state", "state_to_obs", "step", "rollout",
-           "rollout_loop", "make_critic", "rollout_value", "sample_states", "Planner", "run_episodes",
-           "network_planner", "summarize", "make_policy", "bound_torques", "reset_states",
+           "rollout_loop", "make_critic", "rollout_value", "fit_value", "sample_states", "Planner",
+           "run_episodes", "network_planner", "summarize", "make_policy", "bound_torques", "reset_states",
            "simulate_episodes", "visited_states"]
 
 
@@ -199,6 +199,54 @@ def rollout_value(policy: torch.nn.Module, steps: int, apply: int = 5,
         return total.view(shape).to(dtype)
 
     return value
+
+
+def fit_value(policy: torch.nn.Module, steps: int, apply: int = 5, n_states: int = 65_536,
+              hidden: Sequence[int] = (64, 64), fit_steps: int = 4000, batch_size: int = 1024,
+              lr: float = 1e-3, seed: int = 0, dyn: PendulumDynamics = PendulumDynamics()
+              ) -> tuple[Callable[[Tensor, Tensor], Tensor], dict[str, float]]:
+    """A smooth, learned terminal value (beyond the paper): an MLP ``V(cos th, sin th, thdot)``
+    regressed (mean squared error, Adam with a cosine decay) on the returns of
+    :func:`rollout_value` -- ``policy`` flown ``steps`` steps -- from ``n_states`` states
+    drawn like the training states (th ~ U(-pi, pi), thdot ~ U(-8, 8)).
+
+    The rollout return itself is a step function of the end state (the base controller
+    swings up or falls back), so ranking plans by it gives Eq. 1-3 pulls that do not
+    generalise between neighbouring states; the fitted MLP is smooth.  Returns
+    ``(terminal(th [...], thdot [...]) -> [...], fit report)``, the report holding the
+    fit's RMSE on 8,192 held-out states and the rollout returns' std (both per episode return)."""
+    from ..nets import mlp
+
+    gen = torch.Generator().manual_seed(seed)
+    obs = sample_states(n_states + 8192, gen)
+    target = rollout_value(policy, steps, apply, dyn)(*obs_to_state(obs))  # [n + 8192]
+    scale = float(target.std()) or 1.0
+    mean = float(target.mean())
+    z = (target - mean) / scale
+    with torch.random.fork_rng(devices=[]):
+        torch.manual_seed(seed)
+        net = mlp(3, list(hidden), 1)
+    opt = torch.optim.Adam(net.parameters(), lr=lr)
+    sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, fit_steps, eta_min=lr / 50)
+    x_fit, z_fit = obs[:n_states], z[:n_states]
+    for _ in range(fit_steps):
+        idx = torch.randint(n_states, (batch_size,), generator=gen)
+        loss = (net(x_fit[idx]).squeeze(-1) - z_fit[idx]).square().mean()
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        opt.step()
+        sched.step()
+    net.eval()
+    with torch.no_grad():
+        rmse = float((net(obs[n_states:]).squeeze(-1) - z[n_states:]).square().mean().sqrt()) * scale
+    report = {"heldout_rmse": rmse, "target_std": scale, "target_mean": mean, "n_states": float(n_states)}
+
+    @torch.no_grad()
+    def value(th: Tensor, thdot: Tensor) -> Tensor:
+        v: Tensor = net(state_to_obs(th.float(), thdot.float())).squeeze(-1)
+        return (v * scale + mean).to(th.dtype)
+
+    return value, report
 
 
 def sample_states(batch_size: int, generator: torch.Generator, max_angle: float = math.pi,
