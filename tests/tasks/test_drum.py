@@ -166,6 +166,19 @@ def test_plant_spread_plays_each_group_on_its_own_plant_shared_by_the_networks()
         drum.PlantSpread(1.5)
 
 
+def test_plant_spread_nominal_groups_play_the_nominal_plant() -> None:
+    x, y = _random_windows(16)
+    spread = drum.PlantSpread(0.2, 3, groups=4, nominal_groups=2)
+    plants = spread.draw(CFG.plant, x)
+    assert plants[:2] == [CFG.plant, CFG.plant] and CFG.plant not in plants[2:]
+    assert plants[2:] == drum.PlantSpread(0.2, 3, groups=4).draw(CFG.plant, x)[2:]  # same draws
+    scores = drum.make_critic(CFG, plant_spread=spread)(x, y)
+    torch.testing.assert_close(scores[:, :8], drum.make_critic(CFG)(x[:8], y[:, :8]), rtol=0, atol=0)
+    assert "2 of them nominal" in spread.describe()
+    with pytest.raises(ValueError, match="nominal_groups"):
+        drum.PlantSpread(0.2, 3, groups=4, nominal_groups=4)
+
+
 def test_unknown_critic_kind() -> None:
     with pytest.raises(ValueError, match="plain"):
         drum.make_critic(CFG, "nope")  # type: ignore[arg-type]

@@ -69,6 +69,8 @@ class DrumExperimentConfig(RunOptions):
     """Domain randomisation: actuation delay drawn from 0..this many ms per group (0: none)."""
     plant_groups: int = 16
     """Randomised plants per critic call (the batch size must be a multiple)."""
+    plant_nominal_groups: int = 0
+    """Domain randomisation: how many of the plant_groups play the nominal plant (0: none)."""
     soft_weight: float = 0.5
     """Weight of the soft strike train in the dense critic."""
     wide_weight: float = 1.0
@@ -148,6 +150,8 @@ def validate(cfg: DrumExperimentConfig) -> None:
         (cfg.plant_max_delay_ms >= 0, "--plant-max-delay-ms must be >= 0"),
         (cfg.plant_groups >= 1 and cfg.batch_size % cfg.plant_groups == 0,
          "--plant-groups must divide --batch-size"),
+        (0 <= cfg.plant_nominal_groups < cfg.plant_groups,
+         "--plant-nominal-groups must be in [0, plant-groups)"),
         (cfg.kernel >= 1 and cfg.kernel % 2 == 1, "--kernel must be an odd number of bins"),
         (cfg.headroom >= 1.0, "--headroom must be >= 1 (the outputs must reach the plant's limit)"),
         (cfg.precision in ("float32", "bfloat16"), "--precision must be float32|bfloat16"),
@@ -255,7 +259,8 @@ def make_trainer(cfg: DrumExperimentConfig) -> CollaborativeTrainer:
     """The CNT trainer of a run (networks, critic, schedule and validation from ``cfg``),
     before any training: :func:`run` trains it; a finished run's checkpoint restores into it."""
     tcfg = cfg.task
-    spread = task.PlantSpread.unless_nominal(cfg.plant_spread, cfg.plant_max_delay_ms, cfg.plant_groups)
+    spread = task.PlantSpread.unless_nominal(cfg.plant_spread, cfg.plant_max_delay_ms, cfg.plant_groups,
+                                            cfg.plant_nominal_groups)
     critic = task.make_critic(tcfg, cfg.critic, soft_weight=cfg.soft_weight, count_penalty=cfg.count_penalty,
                               continuation_ms=cfg.continuation_ms, wide_weight=cfg.wide_weight,
                               plant_spread=spread)

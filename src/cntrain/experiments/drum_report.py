@@ -46,7 +46,8 @@ def table(results: dict[str, Any]) -> str:
                      _f(PAPER["cnt"]["sim"], 2) if cnt else "—", _f(PAPER["cnt"]["real"], 2) if cnt else "—"]
         lines.append("| " + " | ".join(cells) + " |")
     perf = results["performance"]
-    spread = PlantSpread.unless_nominal(cfg.plant_spread, cfg.plant_max_delay_ms, cfg.plant_groups)
+    spread = PlantSpread.unless_nominal(cfg.plant_spread, cfg.plant_max_delay_ms, cfg.plant_groups,
+                                     cfg.plant_nominal_groups)
     lines += [
         "",
         f"- budget `{results['budget']}`: {results['steps']} steps ({results['samples_seen']} windows), "

@@ -113,21 +113,30 @@ class PlantSpread:
     """Largest actuation delay drawn (ms)."""
     groups: int = 16
     """Plants per critic call (B must be a multiple)."""
+    nominal_groups: int = 0
+    """Of those, how many play the nominal plant itself (the first ones; 0: all random)."""
 
     def __post_init__(self) -> None:
         if not 0 <= self.spread < 1:
             raise ValueError(f"plant spread must be in [0, 1), got {self.spread!r}")
         if self.max_delay_ms < 0 or self.groups < 1:
             raise ValueError(f"plant max_delay_ms must be >= 0 and groups >= 1, got {self}")
+        if not 0 <= self.nominal_groups < self.groups:
+            raise ValueError(f"plant nominal_groups must be in [0, groups={self.groups}), "
+                             f"got {self.nominal_groups!r}")
 
     @staticmethod
-    def unless_nominal(spread: float, max_delay_ms: int, groups: int) -> PlantSpread | None:
+    def unless_nominal(spread: float, max_delay_ms: int, groups: int,
+                       nominal_groups: int = 0) -> PlantSpread | None:
         """The randomisation, or None when it leaves the plant nominal (no spread, no delay)."""
-        return PlantSpread(spread, max_delay_ms, groups) if spread or max_delay_ms else None
+        if not (spread or max_delay_ms):
+            return None
+        return PlantSpread(spread, max_delay_ms, groups, nominal_groups)
 
     def describe(self) -> str:
+        nominal = f", {self.nominal_groups} of them nominal" if self.nominal_groups else ""
         return (f"tau, restitution, limit x U[{1 - self.spread:g}, {1 + self.spread:g}], "
-                f"delay 0-{self.max_delay_ms} ms, {self.groups} per batch")
+                f"delay 0-{self.max_delay_ms} ms, {self.groups} per batch{nominal}")
 
     def draw(self, nominal: PlantParams, x: Tensor) -> list[PlantParams]:
         """``groups`` plants for the windows ``x: [B, in]`` (seeded by x's bytes)."""
@@ -137,7 +146,7 @@ class PlantSpread:
         return [dataclasses.replace(nominal, tau_s=nominal.tau_s * float(f[g, 0]),
                                     restitution=nominal.restitution * float(f[g, 1]),
                                     u_max=nominal.u_max * float(f[g, 2]), delay_ms=int(delays[g]))
-                for g in range(self.groups)]
+                if g >= self.nominal_groups else nominal for g in range(self.groups)]
 
 
 def _simulate_groups(state: StickState, u_ms: Tensor, cfg: DrumConfig, plants: list[PlantParams],
