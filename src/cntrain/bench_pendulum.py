@@ -6,7 +6,10 @@ dynamics inside the CNT critic (``[3, 256, 25]`` torque plans per call) against
 (b) ``cnt_time_to_150_s`` / ``ddpg_time_to_150_s``: training wall seconds until the
 100-episode mean return (reset seeds ``eval_seed..eval_seed+99``) reaches -150, for
 CNT (the quick-budget recipe and its episode-based selection) and SB3 DDPG (zoo settings).  The
-evaluations themselves are not counted; ``None`` means the budget ran out first.
+evaluations themselves are not counted; ``None`` means the budget ran out first.  With several
+training ``seeds`` both methods are trained once per seed; the two headline keys are then the
+lower median over the seeds (a seed that never reaches the target counts as slowest) and
+``*_by_seed`` lists every seed's time.
 """
 
 from __future__ import annotations
@@ -22,7 +25,7 @@ from .core.trainer import CollaborativeTrainer
 from .experiments.pendulum import cnt_schedule_steps, config_for, fit_selecting_by_episodes
 from .tasks import pendulum as task
 
-__all__ = ["bench_pendulum"]
+__all__ = ["bench_pendulum", "lower_median"]
 
 
 def _throughput(seconds: float) -> tuple[float, float]:
@@ -49,11 +52,11 @@ def _mean100(planner: task.Planner, apply: int, eval_seed: int) -> float:
     return float(task.run_episodes(planner, range(eval_seed, eval_seed + 100), apply=apply)[0].mean())
 
 
-def _cnt_time(target: float, eval_seed: int) -> tuple[float | None, list[list[float]]]:
+def _cnt_time(target: float, eval_seed: int, seed: int) -> tuple[float | None, list[list[float]]]:
     """The quick-budget recipe with its episode-based selection (``select_by="episodes"``):
     after every selection chunk the network chosen so far is scored in the real env.  The
     clock counts training and that selection, not the real-env scoring."""
-    cfg = config_for("quick")
+    cfg = config_for("quick", seed=seed)
     trainer = CollaborativeTrainer(
         lambda: task.make_policy(cfg.hidden, cfg.horizon), task.make_critic(), lr=cfg.lr,
         batch_size=cfg.batch_size, seed=cfg.seed, lr_schedule=cfg.lr_schedule, lr_final=cfg.lr_final,
@@ -76,7 +79,8 @@ def _cnt_time(target: float, eval_seed: int) -> tuple[float | None, list[list[fl
     return (hit[0] if hit else None), trace
 
 
-def _ddpg_time(target: float, eval_seed: int, every: int) -> tuple[float | None, list[list[float]]]:
+def _ddpg_time(target: float, eval_seed: int, every: int, seed: int
+               ) -> tuple[float | None, list[list[float]]]:
     from .baselines.sb3 import sb3_planner, train_sb3
 
     trace: list[list[float]] = []
@@ -90,9 +94,15 @@ def _ddpg_time(target: float, eval_seed: int, every: int) -> tuple[float | None,
         spent[0] += time.perf_counter() - t_eval
         return mean >= target
 
-    train_sb3("ddpg", seed=0, callback=(every, check))
+    train_sb3("ddpg", seed=seed, callback=(every, check))
     hit = [t for t, m in trace if m >= target]
     return (hit[0] if hit else None), trace
+
+
+def lower_median(times: list[float | None]) -> float | None:
+    """The lower median of per-seed times, ``None`` (target never reached) ranking slowest."""
+    ordered = sorted(t for t in times if t is not None) + [None] * sum(t is None for t in times)
+    return ordered[(len(ordered) - 1) // 2]
 
 
 def bench_pendulum(
@@ -100,19 +110,25 @@ def bench_pendulum(
     eval_seed: int = 10_000,
     seconds: float = 3.0,
     ddpg_every: int = 1000,
+    seeds: tuple[int, ...] = (0,),
 ) -> dict[str, Any]:
     """One JSON-able dict with the keys of issue 4, section 5, plus the traces."""
+    if not seeds:
+        raise ValueError("bench_pendulum needs at least one training seed")
     batched, gym_rate = _throughput(seconds)
-    cnt_t, cnt_trace = _cnt_time(target, eval_seed)
-    ddpg_t, ddpg_trace = _ddpg_time(target, eval_seed, ddpg_every)
+    cnt = [_cnt_time(target, eval_seed, s) for s in seeds]
+    ddpg = [_ddpg_time(target, eval_seed, ddpg_every, s) for s in seeds]
     return {
         "batched_steps_per_s": batched,
         "gym_steps_per_s": gym_rate,
         "critic_speedup": batched / gym_rate,
-        "cnt_time_to_150_s": cnt_t,
-        "ddpg_time_to_150_s": ddpg_t,
+        "cnt_time_to_150_s": lower_median([t for t, _ in cnt]),
+        "ddpg_time_to_150_s": lower_median([t for t, _ in ddpg]),
         "target": target,
+        "seeds": list(seeds),
+        "cnt_time_to_150_s_by_seed": [t for t, _ in cnt],
+        "ddpg_time_to_150_s_by_seed": [t for t, _ in ddpg],
         "torch_threads": torch.get_num_threads(),
-        "cnt_trace_wall_s_mean100": cnt_trace,
-        "ddpg_trace_wall_s_mean100": ddpg_trace,
+        "cnt_trace_wall_s_mean100": [tr for _, tr in cnt],
+        "ddpg_trace_wall_s_mean100": [tr for _, tr in ddpg],
     }

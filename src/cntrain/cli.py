@@ -159,10 +159,12 @@ def _bench_pendulum(args: list[str]) -> int:
     p.add_argument("--target", type=float, default=-150.0, help="100-episode mean return to reach")
     p.add_argument("--eval-seed", type=int, default=10_000, help="episodes start at reset(seed=BASE + e)")
     p.add_argument("--seconds", type=float, default=3.0, help="seconds per throughput measurement")
+    p.add_argument("--seeds", type=int, nargs="+", default=[0],
+                   help="training seeds for CNT and DDPG (several: the times are their lower median)")
     ns = p.parse_args(args)
     if ns.seconds <= 0:
         raise ValueError("--seconds must be > 0")
-    print(json.dumps(bench_pendulum(ns.target, ns.eval_seed, ns.seconds), indent=2))
+    print(json.dumps(bench_pendulum(ns.target, ns.eval_seed, ns.seconds, seeds=tuple(ns.seeds)), indent=2))
     return 0
 
 
