@@ -5,7 +5,9 @@ The CNT loss gives the best network of every sample no loss (Eq. 2-3), so about
 would still push them through every layer's matmuls; this backward drops them:
 per network it keeps the rows whose output gradient is non-zero (padded to the
 largest count with zero-gradient rows, which contribute nothing) and runs the
-whole backward pass on those rows only.  Results equal autograd's (tested).
+whole backward pass on those rows only.  Stacks so small that per-call overhead dominates
+(``SMALL_WORK``; the pendulum's 3 x 30 policies) instead run one ``bmm`` per layer and keep
+every row.  Results equal autograd's on both paths (tested).
 
 Layers: ``nn.Linear`` (stacked weights ``[N, out, in]``, biases ``[N, out]``)
 and element-wise activations whose derivative is a function of their output:
