@@ -342,3 +342,11 @@ def test_init_from_starts_from_saved_networks_with_fresh_state(tmp_path: Path) -
         CollaborativeTrainer(lambda: cntrain.mlp(1, [9], 1), lambda x, y: -y.sum(-1)).init_from(
             tmp_path / "a.pt"
         )
+    # kept=True: each network at its kept (best-validated) parameters, not the last ones
+    a.state.best_params = {k: v + 0.5 for k, v in a.state.best_params.items()}  # make them differ
+    a.save(tmp_path / "a2.pt")
+    c = make()
+    c.init_from(tmp_path / "a2.pt", kept=True)
+    for k, v in a.state.best_params.items():
+        torch.testing.assert_close(c.ensemble.stacked_state()[k], v)
+    assert c.step == 0

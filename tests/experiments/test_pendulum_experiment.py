@@ -90,9 +90,10 @@ def test_rollout_and_learned_terminal_values_fine_tune_an_earlier_run(tmp_path: 
     kw = {**TINY, "episodes": (3,), "methods": ("cnt",)}
     first = tmp_path / "base"
     exp.run(exp.config_for("quick", out=first, **kw))
+    ck = first / "checkpoints"
     doc = exp.run(exp.config_for(
-        "quick", out=tmp_path / kind, terminal_value=kind, terminal_policy=first / "checkpoints" / "policy.pt",
-        init_from=first / "checkpoints" / "cnt.pt", terminal_steps_to_go=25, terminal_weight=0.5, **kw))
+        "quick", out=tmp_path / kind, terminal_value=kind, terminal_policy=ck / "policy.pt",
+        init_from=ck / "cnt.pt", terminal_steps_to_go=25, terminal_weight=0.5, **kw))
     assert all(doc["rows"][f"theta{i}"]["mean"] < 0 for i in (1, 2, 3))
     assert (tmp_path / kind / "terminal_value_fit.json").is_file() == (kind == "learned")
 

@@ -360,15 +360,21 @@ class CollaborativeTrainer:
             "task": self.task,
         }, path)
 
-    def init_from(self, path: str | Path) -> None:
+    def init_from(self, path: str | Path, kept: bool = False) -> None:
         """Start from the networks saved in another run's checkpoint (fine-tuning,
         for example on a new critic); the optimiser, history and step count start
-        fresh.  The architecture and ``n_networks`` must match."""
+        fresh.  ``kept``: start from each network's kept (best-validated) parameters
+        instead of the last ones.  The architecture and ``n_networks`` must match."""
         if self.state.step:
             raise ValueError("init_from must be called before training starts")
         ck = read_checkpoint(path)
         try:
             self.ensemble.load_state_dict(ck["ensemble"])
+            if kept:
+                current = self.ensemble.stacked_state()
+                with torch.no_grad():
+                    for k, v in TrainState.from_dict(ck["state"]).best_params.items():
+                        current[k].copy_(v)
         except (RuntimeError, KeyError) as exc:
             raise ValueError(f"checkpoint {str(path)!r} holds no matching ensemble: {exc}") from exc
         self.state = TrainState.initial(self.n, self.ensemble.snapshot())

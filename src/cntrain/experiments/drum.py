@@ -69,6 +69,9 @@ class DrumExperimentConfig(RunOptions):
     """Domain randomisation: actuation delay drawn from 0..this many ms per group (0: none)."""
     plant_groups: int = 16
     """Randomised plants per critic call (the batch size must be a multiple)."""
+    init_from: Path | None = None
+    """Start from the kept networks of this earlier run's checkpoint (its checkpoints/cnt.pt),
+    e.g. to fine-tune them on another critic; the optimiser and schedule start fresh."""
     plant_nominal_groups: int = 0
     """Domain randomisation: how many of the plant_groups play the nominal plant (0: none)."""
     soft_weight: float = 0.5
@@ -150,6 +153,8 @@ def validate(cfg: DrumExperimentConfig) -> None:
         (cfg.plant_max_delay_ms >= 0, "--plant-max-delay-ms must be >= 0"),
         (cfg.plant_groups >= 1 and cfg.batch_size % cfg.plant_groups == 0,
          "--plant-groups must divide --batch-size"),
+        (cfg.init_from is None or cfg.init_from.is_file(),
+         f"--init-from {cfg.init_from}: no such file (an earlier run's checkpoints/cnt.pt)"),
         (0 <= cfg.plant_nominal_groups < cfg.plant_groups,
          "--plant-nominal-groups must be in [0, plant-groups)"),
         (cfg.kernel >= 1 and cfg.kernel % 2 == 1, "--kernel must be an odd number of bins"),
@@ -304,6 +309,8 @@ def _run(cfg: DrumExperimentConfig, t0: float) -> dict[str, Any]:
     ck = cfg.out / "checkpoints" / "cnt.pt"
     if cfg.resume and ck.exists():
         trainer.restore(ck)
+    elif cfg.init_from is not None:
+        trainer.init_from(cfg.init_from, kept=True)
     stages = cfg.replay_rounds + 1
     for stage in range(stages):
         last = stage == stages - 1
