@@ -2,6 +2,7 @@ import json
 from pathlib import Path
 
 import pytest
+import torch
 
 from cntrain.experiments import drum as exp
 
@@ -47,6 +48,24 @@ def test_plant_spread_trains_and_is_reported(tmp_path: Path) -> None:
     assert json.loads((tmp_path / "run" / "config.json").read_text())["plant_spread"] == 0.2
 
 
+def test_init_from_fine_tunes_the_kept_networks_of_an_earlier_run(tmp_path: Path) -> None:
+    from cntrain.core.checkpoint import read_checkpoint
+    from cntrain.core.state import TrainState
+
+    exp.run(_tiny(tmp_path, replay_rounds=0, max_steps=4, eval_every=4))
+    first = tmp_path / "run" / "checkpoints" / "cnt.pt"
+    cfg = _tiny(tmp_path, out=tmp_path / "tuned", replay_rounds=0, max_steps=2, eval_every=2, lr=1e-12,
+                lr_final=1e-12, init_from=first)
+    exp.run(cfg)
+    kept = TrainState.from_dict(read_checkpoint(first)["state"]).best_params
+    trainer = exp.make_trainer(cfg)
+    saved = read_checkpoint(tmp_path / "tuned" / "checkpoints" / "cnt.pt")["ensemble"]
+    trainer.ensemble.load_state_dict(saved)
+    tuned = trainer.ensemble.stacked_state()
+    for k, v in kept.items():  # a vanishing learning rate: the tuned run still holds its start
+        torch.testing.assert_close(tuned[k], v, rtol=0, atol=1e-8)
+
+
 @pytest.mark.parametrize("text, msg", [("100\n50\n", "line 2"), ("-1\n", "line 1: onset time -1"),
                                        ("x y\n", "line 1: cannot read 'x'")])
 def test_bad_rhythm_file_fails_before_any_work(tmp_path: Path, text: str, msg: str) -> None:
@@ -71,7 +90,9 @@ def test_empty_performance_is_scored_as_defined(tmp_path: Path) -> None:
 @pytest.mark.parametrize("bad", [{"n_networks": 1}, {"lr": 0.0}, {"test_duration_ms": 1100},
                                  {"replay_rounds": -1}, {"critic": "nope"}, {"headroom": 0.9},
                                  {"plant_spread": 1.0}, {"plant_max_delay_ms": -1},
-                                 {"plant_spread": 0.2, "plant_groups": 5}])
+                                 {"plant_spread": 0.2, "plant_groups": 5},
+                                 {"plant_spread": 0.2, "plant_groups": 8, "plant_nominal_groups": 8},
+                                 {"init_from": Path("no/such/cnt.pt")}])
 def test_bad_config_fails_before_any_work(tmp_path: Path, bad: dict) -> None:
     with pytest.raises(ValueError):
         exp.run(_tiny(tmp_path, **bad))
