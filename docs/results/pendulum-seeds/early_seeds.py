@@ -19,9 +19,9 @@ torch.set_num_threads(1)
 x0 = task.reset_states(500, torch.Generator().manual_seed(424242))
 for seed in range(int(sys.argv[1]), int(sys.argv[2])):
     cfg = config_for("quick", seed=seed)
-    tr = CollaborativeTrainer(lambda: task.make_policy(cfg.hidden, cfg.horizon), task.make_critic(), lr=cfg.lr,
-                              batch_size=cfg.batch_size, seed=cfg.seed, lr_schedule=cfg.lr_schedule,
-                              lr_final=cfg.lr_final, schedule_steps=cnt_schedule_steps(cfg), quiet=True)
+    tr = CollaborativeTrainer(task.make_policy, task.make_critic(), lr=cfg.lr, batch_size=cfg.batch_size,
+                              seed=cfg.seed, lr_schedule=cfg.lr_schedule, lr_final=cfg.lr_final,
+                              schedule_steps=cnt_schedule_steps(cfg), quiet=True)
     xv = task.sample_states(cfg.n_val, torch.Generator().manual_seed(1_000_003 + seed))
     t = time.perf_counter()
     out = []

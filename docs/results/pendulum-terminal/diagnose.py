@@ -39,7 +39,8 @@ with torch.no_grad():
     noise = 0.01 * torch.randn(y.shape, generator=gen)
     print(f"networks' mean absolute difference from their mean: {(y - y.mean(0)).abs().mean():.4f} N m")
     print(f"learned value fit: {fit}")
-    print("| critic | networks' mean score | their targets' mean score | change from 0.01 N m noise (mean abs) |")
+    print("| critic | networks' mean score | their targets' mean score "
+          "| change from 0.01 N m noise (mean abs) |")
     print("|---|---|---|---|")
     for name, critic in critics.items():
         s = critic(x, y)
