@@ -98,6 +98,19 @@ def test_rollout_and_learned_terminal_values_fine_tune_an_earlier_run(tmp_path: 
     assert (tmp_path / kind / "terminal_value_fit.json").is_file() == (kind == "learned")
 
 
+def test_restarts_keep_the_run_with_the_best_validation_return(tmp_path: Path) -> None:
+    kw = {**TINY, "episodes": (3,), "methods": ("cnt",), "n_val_episodes": 16}
+    doc = exp.run(exp.config_for("quick", out=tmp_path / "r", restarts=3, seed=4, **kw))
+    rs = doc["restarts"]
+    assert rs["seeds"] == [4, 5, 6]
+    assert rs["picked_seed"] == rs["seeds"][rs["best_val"].index(max(rs["best_val"]))]
+    assert max(doc["selection"]["kept_sim_return"]) == max(rs["best_val"])  # the picked run's record
+    assert doc["train_wall_s"]["cnt"] == pytest.approx(sum(rs["wall_s"]))
+    for name in ("cnt.pt", "cnt-seed5.pt", "cnt-seed6.pt"):
+        assert (tmp_path / "r" / "checkpoints" / name).is_file()
+    assert "best of 3 training seeds" in (tmp_path / "r" / "table.md").read_text()
+
+
 def test_sb3_dir_is_reused_and_checked(tmp_path: Path) -> None:
     kw = {**TINY, "episodes": (2,), "methods": ("sac",), "sb3_steps": 40, "sb3_dir": tmp_path / "sb3"}
     a = exp.run(exp.config_for("quick", out=tmp_path / "a", **kw))

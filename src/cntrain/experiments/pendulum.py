@@ -84,6 +84,10 @@ class PendulumConfig:
     """Torques applied before re-planning at test time (paper: 5)."""
     n_networks: int = 3
     """Networks trained together (paper: 3)."""
+    restarts: int = 1
+    """Beyond the paper: train this many CNT runs with seeds seed, seed+1, ... and keep the one whose
+    chosen network flies the best validation return (the same validation states for every run);
+    1: the paper's single run.  The CNT training time reported is the sum over the runs."""
     batch_size: int = 256
     """States per step."""
     lr: float = 1e-3
@@ -187,6 +191,7 @@ def validate(cfg: PendulumConfig) -> None:
             "--apply must be in [1, horizon] and divide the 200-step episode",
         ),
         (cfg.n_networks >= 2, "--n-networks must be >= 2 (paper: 3)"),
+        (cfg.restarts >= 1, "--restarts must be >= 1"),
         (
             cfg.batch_size >= 1 and cfg.max_steps >= 1 and cfg.eval_every >= 1,
             "--batch-size, --max-steps and --eval-every must be >= 1",
@@ -281,25 +286,43 @@ def _train(cfg: PendulumConfig, out: Path, dp: DPController | None) -> dict[str,
         critic = lambda x, y: score(x, squash(y))  # noqa: E731
     got: dict[str, Any] = {"curves": {}, "wall_s": {}}
     if "cnt" in cfg.methods:
-        trainer = CollaborativeTrainer(
-            model,
-            critic,
-            n_networks=cfg.n_networks,
-            selection=cfg.selection,
-            quiet=cfg.quiet,
-            log_dir=out / "tb" / "cnt",
-            lr=cfg.lr,
-            batch_size=cfg.batch_size,
-            seed=cfg.seed,
-            lr_schedule=cfg.lr_schedule,
-            lr_final=cfg.lr_final,
-            schedule_steps=cnt_schedule_steps(cfg),
-        )
-        if cfg.init_from is not None:
-            trainer.init_from(cfg.init_from)
-        res = _fit_cnt(cfg, trainer, x_val, out, got)
-        if res.stop_reason == "interrupted":
-            raise KeyboardInterrupt(f"checkpoint saved to {out / 'checkpoints' / 'cnt.pt'}")
+        # one CNT run per training seed (restarts = 1: the paper's single run); each restart
+        # is validated on the same states (those of cfg.seed), and the best chosen network wins
+        runs: list[tuple[float, Any, dict[str, Any]]] = []
+        for r in range(cfg.restarts):
+            seed = cfg.seed + r
+            trainer = CollaborativeTrainer(
+                model,
+                critic,
+                n_networks=cfg.n_networks,
+                selection=cfg.selection,
+                quiet=cfg.quiet,
+                log_dir=out / "tb" / ("cnt" if r == 0 else f"cnt-seed{seed}"),
+                lr=cfg.lr,
+                batch_size=cfg.batch_size,
+                seed=seed,
+                lr_schedule=cfg.lr_schedule,
+                lr_final=cfg.lr_final,
+                schedule_steps=cnt_schedule_steps(cfg),
+            )
+            if cfg.init_from is not None:
+                trainer.init_from(cfg.init_from)
+            ck = out / "checkpoints" / ("cnt.pt" if r == 0 else f"cnt-seed{seed}.pt")
+            mine: dict[str, Any] = {}
+            res = _fit_cnt(cfg, trainer, x_val, ck, mine)
+            if res.stop_reason == "interrupted":
+                raise KeyboardInterrupt(f"checkpoint saved to {ck}")
+            best = max(mine["selection"]["kept_sim_return"]) if "selection" in mine else max(res.best_val)
+            runs.append((best, res, {**mine, "seed": seed}))
+        pick = max(range(len(runs)), key=lambda r: runs[r][0])
+        res = runs[pick][1]
+        if "selection" in runs[pick][2]:
+            got["selection"] = runs[pick][2]["selection"]
+        if cfg.restarts > 1:
+            got["restarts"] = {"seeds": [m["seed"] for _, _, m in runs], "best_val": [b for b, _, _ in runs],
+                               "picked_seed": runs[pick][2]["seed"],
+                               "wall_s": [float(r.wall_s) for _, r, _ in runs]}
+            res.wall_s = sum(float(r.wall_s) for _, r, _ in runs)  # training time of all restarts
         if cfg.rank_on == "raw":  # deploy raw networks with the same bound the critic applied
             res.networks = [torch.nn.Sequential(net, task.bound_torques()) for net in res.networks]
         got["cnt"], got["wall_s"]["cnt"] = res, res.wall_s
@@ -349,11 +372,11 @@ def cnt_schedule_steps(cfg: PendulumConfig) -> int | None:
 
 
 def _fit_cnt(
-    cfg: PendulumConfig, trainer: CollaborativeTrainer, x_val: torch.Tensor, out: Path, got: dict[str, Any]
+    cfg: PendulumConfig, trainer: CollaborativeTrainer, x_val: torch.Tensor, path: Path, got: dict[str, Any]
 ) -> Any:
-    """CNT training.  ``select_by="critic"``: each network at its best mean validation
-    critic (the trainer's rule).  ``select_by="episodes"``: see :func:`fit_selecting_by_episodes`."""
-    path = out / "checkpoints" / "cnt.pt"
+    """CNT training, checkpointed to ``path``.  ``select_by="critic"``: each network at its best
+    mean validation critic (the trainer's rule).  ``select_by="episodes"``: see
+    :func:`fit_selecting_by_episodes` (validation states of ``cfg.seed`` whatever the trainer's seed)."""
     if cfg.select_by == "critic":
         return trainer.fit(
             _sampler(cfg),
@@ -578,6 +601,7 @@ def run(cfg: PendulumConfig) -> dict[str, Any]:
         "eval_seeds": [cfg.eval_seed, cfg.eval_seed + n_max - 1],
         "curves": trained["curves"],
         "selection": trained.get("selection"),
+        "restarts": trained.get("restarts"),
     }
     notes = [
         f"budget `{cfg.budget}`; episodes start at `reset(seed={cfg.eval_seed} + e)`; chosen network "
@@ -587,6 +611,11 @@ def run(cfg: PendulumConfig) -> dict[str, Any]:
         "shown beside our first 100 episodes; our best window over the long run is its own column.",
         "paper rows: Pendulum-v0 (velocity clipped after the angle update); ours: Pendulum-v1.",
     ]
+    if trained.get("restarts"):
+        rs = trained["restarts"]
+        notes.append(f"CNT: best of {len(rs['seeds'])} training seeds {rs['seeds']} by validation return "
+                     f"({', '.join(f'{v:.1f}' for v in rs['best_val'])}): seed {rs['picked_seed']}; its "
+                     "networks are theta1..; the CNT training time is the sum over the runs.")
     if gaps:
         notes.append(
             f"mean over the first {n_gap} episodes relative to planner{cfg.horizon} on the same episodes: "
