@@ -182,8 +182,10 @@ def rollout_value(policy: torch.nn.Module, steps: int, apply: int = 5,
     more steps from the state a plan ends in, re-planning every ``apply`` steps as at test
     time: ``(th [...], thdot [...]) -> [...]``.  Scoring a plan by its H rewards plus
     this value ranks plans by what the base controller can make of where they leave
-    the pendulum (a rollout policy-improvement step); it is a real return of a real
-    controller on the true dynamics, with no value-function grid to exploit."""
+    the pendulum (a rollout policy-improvement step), with no value grid to exploit.
+    Measured: it makes the critic far rougher in the torques than the H-step return
+    (a plan ending near the top decides which way the pendulum falls), and CNT
+    fine-tuned on it degrades (README, pendulum ablation)."""
     if steps < 0 or apply < 1 or steps % apply:
         raise ValueError(f"rollout_value: steps={steps} must be >= 0 and a multiple of apply={apply}")
 
@@ -210,9 +212,10 @@ def fit_value(policy: torch.nn.Module, steps: int, apply: int = 5, n_states: int
     :func:`rollout_value` -- ``policy`` flown ``steps`` steps -- from ``n_states`` states
     drawn like the training states (th ~ U(-pi, pi), thdot ~ U(-8, 8)).
 
-    The rollout return itself is a step function of the end state (the base controller
-    swings up or falls back), so ranking plans by it gives Eq. 1-3 pulls that do not
-    generalise between neighbouring states; the fitted MLP is smooth.  Returns
+    The rollout return is nearly a step function of the end state (the base controller
+    swings up or falls back); the fitted MLP is smooth in the state, though the critic it
+    makes stays rough in the torques, which reach the end state through the dynamics
+    (README, pendulum ablation).  Returns
     ``(terminal(th [...], thdot [...]) -> [...], fit report)``, the report holding the
     fit's RMSE on 8,192 held-out states and the rollout returns' std (both per episode return)."""
     from ..nets import mlp
