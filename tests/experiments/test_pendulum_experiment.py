@@ -70,6 +70,8 @@ def test_same_seed_same_rows(tmp_path: Path) -> None:
         ({"terminal_value": "learned", "terminal_policy": Path("no/such/policy.pt")}, "no such file"),
         ({"terminal_policy": Path("policy.pt")}, "needs --terminal-policy"),
         ({"terminal_weight": 0.0}, "terminal-weight"),
+        ({"init_from": Path("no/such/cnt.pt")}, "init-from"),
+        ({"restarts": 0}, "restarts"),
     ],
 )
 def test_bad_config_fails_before_any_work(tmp_path: Path, override: dict[str, object], message: str) -> None:

@@ -87,7 +87,8 @@ class PendulumConfig:
     restarts: int = 1
     """Beyond the paper: train this many CNT runs with seeds seed, seed+1, ... and keep the one whose
     chosen network flies the best validation return (the same validation states for every run);
-    1: the paper's single run.  The CNT training time reported is the sum over the runs."""
+    1: the paper's single run.  The CNT training time reported is the sum over the runs.  With
+    init_from every run starts from the same networks, so the seeds only change the batches."""
     batch_size: int = 256
     """States per step."""
     lr: float = 1e-3
@@ -215,6 +216,8 @@ def validate(cfg: PendulumConfig) -> None:
         (cfg.terminal_value not in ("rollout", "learned") or cfg.terminal_steps_to_go % cfg.apply == 0,
          "--terminal-steps-to-go must be a multiple of --apply with --terminal-value rollout|learned"),
         (cfg.terminal_weight > 0 and math.isfinite(cfg.terminal_weight), "--terminal-weight must be > 0"),
+        (cfg.init_from is None or cfg.init_from.is_file(),
+         f"--init-from {cfg.init_from}: no such file (an earlier pendulum run's checkpoints/cnt.pt)"),
         (cfg.terminal_policy is None or cfg.terminal_policy.is_file(),
          f"--terminal-policy {cfg.terminal_policy}: no such file (a policy.pt of an earlier pendulum run)"),
         (cfg.rank_on in ("torques", "raw"), "--rank-on must be torques or raw"),
