@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 import torch
@@ -46,21 +46,33 @@ class CEMPlanner:
     """Seed of the sampling generator."""
     dyn: pendulum.PendulumDynamics = _DYN
     """The model planned on (the true one)."""
+    warm_start: bool = False
+    """Beyond the paper: within an episode, start each query's search from the previous best plan
+    shifted by the steps applied since (zeros appended), and keep that plan in every population,
+    so a query never returns worse than continuing the last plan.  Resets at ``t = 0``."""
+    _last: tuple[int, Tensor] | None = field(default=None, init=False, repr=False)
 
     def __call__(self, obs: np.ndarray, t: int = 0) -> np.ndarray:
         """``obs: [E, 3] -> [E, horizon]``: the best sequence found (not the mean)."""
-        del t
         gen = torch.Generator().manual_seed(self.seed)
         x = torch.as_tensor(obs, dtype=torch.float64)
         e, lim = x.shape[0], self.dyn.max_torque
         mu = torch.zeros(e, self.horizon, dtype=torch.float64)
-        sigma = torch.full_like(mu, lim)
         best = torch.zeros_like(mu)
         best_ret = torch.full((e,), -math.inf, dtype=torch.float64)
+        warm = self.warm_start and self._last is not None and 0 < t - self._last[0] < self.horizon
+        if warm and self._last is not None and self._last[1].shape[0] == e:
+            shift = t - self._last[0]
+            mu[:, : self.horizon - shift] = self._last[1][:, shift:]
+            best = mu.clone()
+            best_ret = pendulum.rollout(x, best[None], self.dyn)[0][0]
+        sigma = torch.full_like(mu, lim)
         rows = torch.arange(e)
         for _ in range(self.iterations):
             noise = torch.randn(self.population, e, self.horizon, generator=gen, dtype=torch.float64)
             seqs = (mu + sigma * noise).clamp(-lim, lim)  # [P, E, H]
+            if self.warm_start:
+                seqs[0] = best
             ret = pendulum.rollout(x, seqs, self.dyn)[0]  # [P, E]
             top = ret.topk(self.elites, dim=0)
             elite = seqs[top.indices, rows]  # [K, E, H]
@@ -68,6 +80,8 @@ class CEMPlanner:
             better = top.values[0] > best_ret
             best[better] = elite[0][better]
             best_ret = torch.where(better, top.values[0], best_ret)
+        if self.warm_start:
+            self._last = (t, best.clone())
         out: np.ndarray = best.float().numpy()
         return out
 

@@ -155,6 +155,9 @@ class PendulumConfig:
     """CEM samples per state and iteration (true-model planner)."""
     planner_iterations: int = 10
     """CEM iterations per query (true-model planner)."""
+    planner_warm: bool = False
+    """Beyond the paper: with planner in methods, also score the CEM planner warm-started from its
+    previous plan within each episode (row planner<horizon>_warm; same samples and iterations)."""
     planner_episodes: int = 1000
     """The planner is scored on at most this many of the episodes (it is slow); its row says how many."""
     dp_grid: tuple[int, int, int] = (300, 301, 41)
@@ -479,6 +482,12 @@ def _controllers(
             ),
             cfg.apply,
         )
+        if cfg.planner_warm:
+            ctl[f"planner{cfg.horizon}_warm"] = (
+                CEMPlanner(cfg.horizon, cfg.planner_population, max(2, cfg.planner_population // 10),
+                           cfg.planner_iterations, cfg.seed, warm_start=True),
+                cfg.apply,
+            )
     if "dp" in cfg.methods and dp is not None:
         ctl["dp"] = (dp, 1)
     return ctl
@@ -515,6 +524,7 @@ LABELS = {
     "oracle": "gradient oracle (same net, backprop through dynamics)",
     "planner25": "planner25 (true-model CEM, 25/5: the design's ceiling)",
     "planner50": "planner50 (true-model CEM, 50 planned)",
+    "planner25_warm": "planner25, warm-started from its last plan (beyond paper: a stronger ceiling)",
     "dp": "DP optimum (grid)",
     **{f"theta{i}_replan1": f"theta_{i}, re-planned every step (beyond paper)" for i in (1, 2, 3)},
 }
