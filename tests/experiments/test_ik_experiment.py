@@ -77,3 +77,22 @@ def test_other_serial_chain(tmp_path: Path) -> None:
                                     "jacobian_iterations": 30}))
     assert doc["chain"]["joints"] == ["j1", "j2", "j3"] and doc["rows"]["jacobian"]["success_rate"] > 0.9
     assert "theta1@8" in doc["rows"]
+
+
+def test_learning_rate_shrinks_with_width_beyond_lr_width() -> None:
+    cfg = exp.config_for("paper")
+    assert [exp.lr_at(cfg, w) for w in (100, 200)] == [1e-3, 1e-3]  # narrower networks keep lr
+    assert exp.lr_at(cfg, 1000) == pytest.approx(2e-4) and exp.lr_at(cfg, 3000) == pytest.approx(1e-3 / 15)
+    assert exp.lr_at(exp.config_for("paper", lr_width=None), 3000) == 1e-3
+
+
+def test_each_width_trains_at_its_scaled_rate(tmp_path: Path) -> None:
+    from cntrain.core.checkpoint import read_checkpoint
+
+    exp.run(exp.config_for("quick", out=tmp_path / "r", methods=("cnt",),
+                           **{**TINY, "sizes": (8, 16), "lr_width": 8, "lr_final": 7e-4}))
+    for width, lr, final in ((8, 1e-3, 7e-4), (16, 5e-4, 5e-4)):  # lr_final capped at the scaled rate
+        config = read_checkpoint(tmp_path / "r" / "checkpoints" / f"cnt@{width}.pt")["config"]
+        assert config["lr"] == pytest.approx(lr) and config["lr_final"] == pytest.approx(final)
+    steps = next(line for line in (tmp_path / "r" / "table.md").read_text().splitlines() if "Steps:" in line)
+    assert "0.001 at [8], 0.0005 at [16] (= 0.001 x 8 / width)" in steps

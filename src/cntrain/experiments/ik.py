@@ -33,7 +33,7 @@ from ..tasks import ik as task
 from ..tasks.kinematics import KinematicChain, load_chain
 from .common import check_config, markdown_table, neg_log_error, plot_curves, prepare_out, preset, write_json
 
-__all__ = ["IKConfig", "PAPER", "BUDGETS", "config_for", "run", "save_ik_checkpoint"]
+__all__ = ["IKConfig", "PAPER", "BUDGETS", "config_for", "lr_at", "run", "save_ik_checkpoint"]
 
 Budget = Literal["quick", "paper"]
 Method = Literal["cnt", "phi", "oracle", "ensemble"]
@@ -83,7 +83,11 @@ class IKConfig:
     batch_size: int = 256
     """Samples per step, for every learned method."""
     lr: float = 1e-3
-    """Adam learning rate (start of the schedule), every learned method."""
+    """Adam learning rate (start of the schedule) at width lr_width, every learned method."""
+    lr_width: int | None = 200
+    """Wider than this, scale lr by lr_width / width (Adam moves a unit's output by about lr x fan-in
+    per step: at [3000]*3 a rate of 1e-3 sends CNT's outputs into saturation, README); narrower
+    networks keep lr; lr_final is kept, capped at the scaled rate.  None: lr at every width."""
     lr_schedule: Literal["constant", "cosine"] = "cosine"
     """cosine decay to lr_final over max_steps (constant lets CNT hover, see the README ablation)."""
     lr_final: float = 5e-5
@@ -134,11 +138,18 @@ def config_for(budget: str, **overrides: Any) -> IKConfig:
     return cfg
 
 
+def lr_at(cfg: IKConfig, width: int) -> float:
+    """Adam's starting rate at hidden width ``width``: ``lr * lr_width / width`` when wider than
+    ``lr_width``, else ``lr``."""
+    return cfg.lr if cfg.lr_width is None or width <= cfg.lr_width else cfg.lr * (cfg.lr_width / width)
+
+
 def validate(cfg: IKConfig) -> KinematicChain:
     """Check the configuration before any work; returns the chain."""
     check_config(cfg, BUDGETS, [
         (len(cfg.sizes) >= 1 and min(cfg.sizes) >= 1, "--sizes needs widths >= 1"),
         (cfg.depth >= 1, "--depth must be >= 1"),
+        (cfg.lr_width is None or cfg.lr_width >= 1, "--lr-width must be >= 1 (or None: no scaling)"),
         (cfg.baseline_steps is None or cfg.baseline_steps >= 1, "--baseline-steps must be >= 1"),
         (cfg.ensemble_steps is None or cfg.ensemble_steps >= 1, "--ensemble-steps must be >= 1"),
         (cfg.ensemble_parts >= 1, "--ensemble-parts must be >= 1"),
@@ -172,8 +183,9 @@ def run_size(cfg: IKConfig, chain: KinematicChain, width: int, x_val: Tensor, x_
     critic = task.ik_critic(chain, bounded=True)
     rows: dict[str, dict[str, Any]] = {}
     info: dict[str, Any] = {"curves": {}, "wall_s": {}, "samples": {}}
-    sched: dict[str, Any] = dict(lr=cfg.lr, batch_size=cfg.batch_size, lr_schedule=cfg.lr_schedule,
-                                 lr_final=cfg.lr_final)
+    lr = lr_at(cfg, width)
+    sched: dict[str, Any] = dict(lr=lr, batch_size=cfg.batch_size, lr_schedule=cfg.lr_schedule,
+                                 lr_final=min(cfg.lr_final, lr))
 
     def model() -> nn.Module:
         return task.make_network(chain, hidden, bounded=True)
@@ -248,8 +260,11 @@ def _table(rows: dict[str, dict[str, Any]], cfg: IKConfig, jac: JacobianResult, 
         f"the neutral pose then random, {cfg.jacobian_iterations} iterations, 1 mm): success "
         f"{100 * jac.success_rate:.2f}%, {1e3 * jac.seconds_per_solution:.3f} ms per solution.",
         "Steps: " + ", ".join(steps[m] for m in cfg.methods) + f"; batch {cfg.batch_size}, "
-        f"Adam {cfg.lr:g} {cfg.lr_schedule}"
-        + (f" -> {cfg.lr_final:g}" if cfg.lr_schedule == "cosine" else "")
+        "Adam " + ", ".join(f"{lr_at(cfg, w):.3g}" + (f" at [{w}]" if len(cfg.sizes) > 1 else "")
+                            for w in cfg.sizes)
+        + ("" if cfg.lr_width is None else f" (= {cfg.lr:g} x {cfg.lr_width} / width)")
+        + f" {cfg.lr_schedule}"
+        + (f" -> {cfg.lr_final:g} (at most the starting rate)" if cfg.lr_schedule == "cosine" else "")
         + f", Eq. 1-3 on {cfg.rank_on} outputs"
         + (" with squared distances (l2)." if cfg.distance == "l2" else "."),
         "Wall seconds per method: " + "; ".join(
