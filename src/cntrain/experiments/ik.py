@@ -83,7 +83,7 @@ class IKConfig:
     batch_size: int = 256
     """Samples per step, for every learned method."""
     lr: float = 1e-3
-    """Adam learning rate (start of the schedule) at width lr_width, every learned method."""
+    """Adam learning rate (start of the schedule) at widths up to lr_width, every learned method."""
     lr_width: int | None = 200
     """Wider than this, scale lr by lr_width / width (Adam moves a unit's output by about lr x fan-in
     per step: at [3000]*3 a rate of 1e-3 sends CNT's outputs into saturation, README); narrower
