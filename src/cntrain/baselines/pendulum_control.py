@@ -60,10 +60,10 @@ class CEMPlanner:
         mu = torch.zeros(e, self.horizon, dtype=torch.float64)
         best = torch.zeros_like(mu)
         best_ret = torch.full((e,), -math.inf, dtype=torch.float64)
-        warm = self.warm_start and self._last is not None and 0 < t - self._last[0] < self.horizon
-        if warm and self._last is not None and self._last[1].shape[0] == e:
-            shift = t - self._last[0]
-            mu[:, : self.horizon - shift] = self._last[1][:, shift:]
+        last = self._last if self.warm_start else None
+        if last is not None and 0 < t - last[0] < self.horizon and last[1].shape[0] == e:
+            shift = t - last[0]
+            mu[:, : self.horizon - shift] = last[1][:, shift:]
             best = mu.clone()
             best_ret = pendulum.rollout(x, best[None], self.dyn)[0][0]
         sigma = torch.full_like(mu, lim)

@@ -472,22 +472,11 @@ def _controllers(
         if algo in cfg.methods:
             ctl[algo], trained["wall_s"][algo] = _sb3(cfg, algo, out)
     if "planner" in cfg.methods:
-        ctl[f"planner{cfg.horizon}"] = (
-            CEMPlanner(
-                cfg.horizon,
-                cfg.planner_population,
-                max(2, cfg.planner_population // 10),
-                cfg.planner_iterations,
-                cfg.seed,
-            ),
-            cfg.apply,
-        )
+        elites = max(2, cfg.planner_population // 10)
+        cem = (cfg.horizon, cfg.planner_population, elites, cfg.planner_iterations, cfg.seed)
+        ctl[f"planner{cfg.horizon}"] = (CEMPlanner(*cem), cfg.apply)
         if cfg.planner_warm:
-            ctl[f"planner{cfg.horizon}_warm"] = (
-                CEMPlanner(cfg.horizon, cfg.planner_population, max(2, cfg.planner_population // 10),
-                           cfg.planner_iterations, cfg.seed, warm_start=True),
-                cfg.apply,
-            )
+            ctl[f"planner{cfg.horizon}_warm"] = (CEMPlanner(*cem, warm_start=True), cfg.apply)
     if "dp" in cfg.methods and dp is not None:
         ctl["dp"] = (dp, 1)
     return ctl
