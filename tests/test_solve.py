@@ -12,7 +12,7 @@ from cntrain.tasks.kinematics import sawyer
 
 def test_load_gives_the_inference_network(tiny_ik_run: dict) -> None:
     ck = tiny_ik_run["out"] / "checkpoints"
-    for name in ("theta@16.pt", "cnt@16.pt", "phi@16.pt", "ensemble@16.pt"):
+    for name in ("theta@16.pt", "cnt@16.pt", "cnt_best@16.pt", "phi@16.pt", "ensemble@16.pt"):
         net = cntrain.load(ck / name)
         q = net(torch.zeros(2, 3))
         assert q.shape == (2, 7) and bool((q <= sawyer().upper.float()).all())

@@ -2,6 +2,7 @@
 Training (Bretan, Oore, Sanan, Heck, AAMAS 2019)."""
 
 from .core import (
+    BestByCritic,
     CollaborativeTrainer,
     CriticError,
     EnsembleAverage,
@@ -18,6 +19,6 @@ from .nets import mlp
 
 __version__ = "0.1.0"
 __all__ = [
-    "CollaborativeTrainer", "CriticError", "EnsembleAverage", "FitResult", "History",
+    "BestByCritic", "CollaborativeTrainer", "CriticError", "EnsembleAverage", "FitResult", "History",
     "StackedEnsemble", "cnt_losses", "cnt_targets", "load", "mlp", "numpy_critic", "ranks",
 ]

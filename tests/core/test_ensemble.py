@@ -3,7 +3,7 @@ import torch
 from torch import nn
 
 from cntrain.core import fused_mlp
-from cntrain.core.ensemble import EnsembleAverage, StackedEnsemble, is_fusable_mlp
+from cntrain.core.ensemble import BestByCritic, EnsembleAverage, StackedEnsemble, is_fusable_mlp
 from cntrain.core.ranking import cnt_losses
 from cntrain.nets import Affine, mlp
 
@@ -108,6 +108,42 @@ def test_ensemble_average() -> None:
     avg = EnsembleAverage(ens.networks())
     x = torch.randn(3, 1)
     torch.testing.assert_close(avg(x), ens(x).mean(0))
+
+
+class Constant(nn.Module):
+    def __init__(self, value: float) -> None:
+        super().__init__()
+        self.value = value
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return torch.full((x.shape[0], 1), self.value)
+
+
+def closest_to_x(x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
+    """scores [N, B] = -|y - x| for scalar inputs and outputs."""
+    return -(y[..., 0] - x[:, 0]).abs()
+
+
+def test_best_by_critic_keeps_each_inputs_best_member() -> None:
+    best = BestByCritic([Constant(0.0), Constant(1.0), Constant(5.0)], closest_to_x)
+    x = torch.tensor([[-3.0], [0.4], [0.6], [2.9], [3.1], [9.0]])
+    assert best(x)[:, 0].tolist() == [0.0, 0.0, 1.0, 1.0, 5.0, 5.0]
+
+
+def test_best_by_critic_ranks_nonfinite_scores_last() -> None:
+    def nan_for_the_first(x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
+        scores = closest_to_x(x, y)
+        scores[0] = float("nan")
+        return scores
+
+    best = BestByCritic([Constant(0.0), Constant(1.0)], nan_for_the_first)
+    assert best(torch.zeros(3, 1))[:, 0].tolist() == [1.0, 1.0, 1.0]
+
+
+def test_best_by_critic_checks_the_score_shape() -> None:
+    best = BestByCritic([Constant(0.0), Constant(1.0)], lambda x, y: y.sum(0))
+    with pytest.raises(ValueError, match=r"\[N, B\] = \[2, 4\]"):
+        best(torch.zeros(4, 1))
 
 
 ACTIVATIONS = [nn.ReLU(), nn.Tanh(), nn.Sigmoid(), nn.LeakyReLU(0.1), nn.Hardtanh(-0.5, 0.5)]

@@ -16,17 +16,22 @@ def test_writes_results_layout(tiny_ik_run: dict) -> None:
         assert (out / name).is_file(), name
     doc = json.loads((out / "results.json").read_text())
     assert doc["experiment"] == "ik" and doc["unit"] == "cm" and doc["budget"] == "quick"
-    expected = {f"{m}@16" for m in ("phi", "ensemble", "oracle", "theta1", "theta2", "theta3")} | {"jacobian"}
+    expected = {f"{m}@16" for m in ("phi", "ensemble", "oracle", "theta1", "theta2", "theta3", "cnt_best")}
+    expected |= {"jacobian"}
     assert set(doc["rows"]) == expected
     for row in doc["rows"].values():
         assert {"mean", "std", "mean_vs_jacobian", "within_1cm", "within_1mm", "first50"} <= set(row)
         assert 0 <= row["within_1mm"] <= row["within_1cm"] <= 1
     assert doc["rows"]["jacobian"]["success_rate"] > 0.9 and doc["rows"]["jacobian"]["mean"] < 0.1
     assert doc["rows"]["theta1@16"]["mean"] > 1.0  # 120 steps of a 16-wide net: far from solved
+    best, thetas = doc["rows"]["cnt_best@16"], [doc["rows"][f"theta{i}@16"] for i in (1, 2, 3)]
+    assert best["mean"] <= min(t["mean"] for t in thetas) + 1e-9  # per target the closest of the three
+    assert best["within_1cm"] >= max(t["within_1cm"] for t in thetas)
     assert doc["paper"]["theta1@3000"] == {"mean": 0.56, "std": 0.18}
     table = (out / "table.md").read_text()
-    assert "theta_2 (CNT) [16]*2" in table and "Jacobian IK" in table and "vs Jacobian, 50" in table
-    for name in ("cnt@16", "theta@16", "phi@16", "oracle@16", "ensemble@16"):
+    assert "theta_2 (CNT) [16]*2" in table and "best of the 3 per target" in table
+    assert "Jacobian IK" in table and "vs Jacobian, 50" in table
+    for name in ("cnt@16", "theta@16", "cnt_best@16", "phi@16", "oracle@16", "ensemble@16"):
         assert (out / "checkpoints" / f"{name}.pt").is_file(), name
 
 

@@ -1,3 +1,5 @@
+from pathlib import Path
+
 import pytest
 import torch
 
@@ -65,3 +67,21 @@ def test_cnt_learns_sawyer_ik_from_the_critic_alone() -> None:
     result = trainer.fit(sample, max_steps=1500, val_inputs=x_val, eval_every=500, patience=None)
     _, err = ik.reach_errors(result.network, CHAIN, x_val)
     assert float(err.mean()) < 0.1 and float(err.mean()) < float(err0.mean()) / 3, (err.mean(), err0.mean())
+
+
+def test_best_by_critic_reaches_as_close_as_the_closest_network(tmp_path: Path) -> None:
+    """Per target, BestByCritic with the IK critic lands exactly where the closest of its
+    networks does; the critic pickles, so the module saves and loads as a checkpoint."""
+    from cntrain.core.checkpoint import FORMAT, VERSION, atomic_save, load
+    from cntrain.core.ensemble import BestByCritic
+
+    torch.manual_seed(0)
+    nets = [ik.make_network(CHAIN, (16,)) for _ in range(3)]
+    x = ik.target_sampler(CHAIN)(400, torch.Generator().manual_seed(3))
+    errs = torch.stack([ik.reach_errors(n, CHAIN, x)[1] for n in nets])  # [3, 400]
+    best = BestByCritic(nets, ik.ik_critic(CHAIN))
+    _, err = ik.reach_errors(best, CHAIN, x)
+    torch.testing.assert_close(err, errs.min(0).values)
+    assert len(set(errs.argmin(0).tolist())) == 3  # every network is the closest somewhere
+    atomic_save({"format": FORMAT, "version": VERSION, "inference": best}, tmp_path / "b.pt")
+    torch.testing.assert_close(load(tmp_path / "b.pt")(x), best(x))

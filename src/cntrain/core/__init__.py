@@ -2,12 +2,12 @@
 
 from .checkpoint import load, read_checkpoint
 from .critic import Critic, CriticError, check_scores, numpy_critic
-from .ensemble import EnsembleAverage, StackedEnsemble, is_fusable_mlp
+from .ensemble import BestByCritic, EnsembleAverage, StackedEnsemble, is_fusable_mlp
 from .ranking import cnt_losses, cnt_targets, rank_order, ranks
 from .trainer import CollaborativeTrainer, FitResult, History, lr_at
 
 __all__ = [
-    "CollaborativeTrainer", "Critic", "CriticError", "EnsembleAverage", "FitResult", "History",
-    "StackedEnsemble", "check_scores", "cnt_losses", "cnt_targets", "is_fusable_mlp", "load",
+    "BestByCritic", "CollaborativeTrainer", "Critic", "CriticError", "EnsembleAverage", "FitResult",
+    "History", "StackedEnsemble", "check_scores", "cnt_losses", "cnt_targets", "is_fusable_mlp", "load",
     "lr_at", "numpy_critic", "rank_order", "ranks", "read_checkpoint",
 ]

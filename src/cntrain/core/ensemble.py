@@ -28,9 +28,10 @@ import torch
 from torch import Tensor, nn
 from torch.func import functional_call, stack_module_state, vmap
 
+from .critic import check_scores
 from .fused_mlp import fused_mlp, supports_fused
 
-__all__ = ["Backend", "StackedEnsemble", "EnsembleAverage", "is_fusable_mlp"]
+__all__ = ["Backend", "StackedEnsemble", "EnsembleAverage", "BestByCritic", "is_fusable_mlp"]
 
 Backend = Literal["auto", "fused", "vmap", "loop"]
 
@@ -200,3 +201,25 @@ class EnsembleAverage(nn.Module):
 
     def forward(self, x: Tensor) -> Tensor:
         return torch.stack([m(x) for m in self.members]).mean(dim=0)
+
+
+class BestByCritic(nn.Module):
+    """Inference with all N networks, keeping for each input the output the critic
+    scores highest (beyond the paper, which keeps one network; the joint-range
+    ensemble of its Table 3 picks its member the same way).  It costs N forward
+    passes and one critic call per batch, so it needs the critic at inference;
+    NaN/inf scores rank last.  To save it in a checkpoint the critic must pickle
+    (a module-level function or class instance, not a closure)."""
+
+    def __init__(self, networks: list[nn.Module], critic: Callable[[Tensor, Tensor], Tensor]) -> None:
+        super().__init__()
+        self.members = nn.ModuleList(networks)
+        self.critic = critic
+
+    def forward(self, x: Tensor) -> Tensor:
+        """``x: [B, *in] -> y: [B, *out]``, row b from the member with the best score for x[b]."""
+        y = torch.stack([m(x) for m in self.members])  # [N, B, *out]
+        with torch.no_grad():
+            scores, _ = check_scores(self.critic(x, y), len(self.members), x.shape[0], self.critic, "worst")
+        best = scores.argmax(dim=0)  # [B]
+        return y[best, torch.arange(x.shape[0], device=y.device)]

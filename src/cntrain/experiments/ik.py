@@ -1,7 +1,8 @@
 """Inverse kinematics experiment: paper Section 4.2, Table 3 and Figure 5.
 
 Per network size ``[w] * depth``: CNT's theta_1..3 (critic ``-||FK(g(x)) - x||``, Eq. 1-3
-on the joint-limit-bounded outputs, see :mod:`cntrain.tasks.ik`), phi (supervised on
+on the joint-limit-bounded outputs, see :mod:`cntrain.tasks.ik`); ``cnt_best`` (beyond the
+paper: all N CNT networks answer, the critic keeps the closest, :class:`BestByCritic`); phi (supervised on
 ``(x, q)`` pairs), the 6-member joint-range ensemble and the gradient oracle
 (:mod:`cntrain.baselines.ik`); once, Jacobian IK (:mod:`cntrain.baselines.jacobian_ik`).
 Metrics over the test targets: distance to the target and to the Jacobian-IK solution's
@@ -27,6 +28,7 @@ from ..baselines.ik import train_oracle, train_partitioned
 from ..baselines.jacobian_ik import JacobianResult, jacobian_ik
 from ..baselines.supervised import train_supervised
 from ..core.checkpoint import FORMAT, VERSION, atomic_save, atomic_write_text
+from ..core.ensemble import BestByCritic
 from ..core.ranking import Distance
 from ..core.trainer import CollaborativeTrainer
 from ..tasks import ik as task
@@ -210,6 +212,9 @@ def run_size(cfg: IKConfig, chain: KinematicChain, width: int, x_val: Tensor, x_
         for i, net in enumerate(nets):
             rows[f"theta{i + 1}@{width}"] = _metrics(net, chain, x_test, jac, k)
             info["curves"][f"theta{i + 1}"] = (res.history.samples, neg_log_error(res.history.val_score, i))
+        best = BestByCritic(nets, task.ik_critic(chain, bounded=True)).eval()  # beyond the paper
+        rows[f"cnt_best@{width}"] = _metrics(best, chain, x_test, jac, k)
+        save_ik_checkpoint(out / "checkpoints" / f"cnt_best@{width}.pt", best, chain)
         trainer.save(out / "checkpoints" / f"cnt@{width}.pt")
         save_ik_checkpoint(out / "checkpoints" / f"theta@{width}.pt", nets[res.chosen], chain,
                            chosen=f"theta{res.chosen + 1}")
@@ -242,6 +247,7 @@ def _table(rows: dict[str, dict[str, Any]], cfg: IKConfig, jac: JacobianResult, 
     labels = {f"{m}@{w}": f"{label} [{w}]*{cfg.depth}" for w in cfg.sizes
               for m, label in [("phi", "phi (supervised)"), *[(f"theta{i + 1}", f"theta_{i + 1} (CNT)")
                                                               for i in range(cfg.n_networks)],
+                               ("cnt_best", f"CNT, best of the {cfg.n_networks} per target by the critic"),
                                ("ensemble", f"ensemble ({cfg.ensemble_parts} ranges)"),
                                ("oracle", "oracle (backprop through FK)")] if f"{m}@{w}" in rows}
     labels["jacobian"] = "Jacobian IK"

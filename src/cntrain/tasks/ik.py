@@ -26,8 +26,8 @@ from torch import Tensor, nn
 from ..nets import Affine, mlp
 from .kinematics import KinematicChain
 
-__all__ = ["bound_layers", "make_network", "target_sampler", "pair_sampler", "ik_critic", "fk_critic",
-           "reach_errors", "summarize_cm", "Sampler"]
+__all__ = ["bound_layers", "make_network", "target_sampler", "pair_sampler", "ReachCritic", "ik_critic",
+           "fk_critic", "reach_errors", "summarize_cm", "Sampler"]
 
 Sampler = Callable[[int, torch.Generator], Tensor]
 
@@ -66,17 +66,24 @@ def pair_sampler(chain: KinematicChain, restrict: tuple[int, float, float] | Non
     return sample
 
 
-def ik_critic(chain: KinematicChain, bounded: bool = True) -> Callable[[Tensor, Tensor], Tensor]:
+class ReachCritic:
     """``critic(x: [B, 3], y: [N, B, D]) -> -||FK(q) - x||: [N, B]``; ``bounded=False``
-    maps raw outputs into the limits first (same map as :func:`bound_layers`)."""
-    bound = None if bounded else nn.Sequential(*bound_layers(chain))
+    maps raw outputs into the limits first (same map as :func:`bound_layers`).  A class
+    rather than a closure so that it pickles (``BestByCritic`` checkpoints hold it)."""
 
-    def critic(x: Tensor, y: Tensor) -> Tensor:
-        q = y if bound is None else bound(y)
-        scores: Tensor = -(chain.fk(q) - x.unsqueeze(0)).norm(dim=-1)
+    def __init__(self, chain: KinematicChain, bounded: bool = True) -> None:
+        self.chain = chain
+        self.bound = None if bounded else nn.Sequential(*bound_layers(chain))
+
+    def __call__(self, x: Tensor, y: Tensor) -> Tensor:
+        q = y if self.bound is None else self.bound(y)
+        scores: Tensor = -(self.chain.fk(q) - x.unsqueeze(0)).norm(dim=-1)
         return scores
-    critic.__qualname__ = "ik_critic"
-    return critic
+
+
+def ik_critic(chain: KinematicChain, bounded: bool = True) -> Callable[[Tensor, Tensor], Tensor]:
+    """The IK critic of Section 4.2 (:class:`ReachCritic`)."""
+    return ReachCritic(chain, bounded)
 
 
 def fk_critic(chain: KinematicChain) -> Callable[[Tensor, Tensor], Tensor]:
