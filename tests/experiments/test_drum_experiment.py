@@ -92,7 +92,8 @@ def test_empty_performance_is_scored_as_defined(tmp_path: Path) -> None:
                                  {"plant_spread": 1.0}, {"plant_max_delay_ms": -1},
                                  {"plant_spread": 0.2, "plant_groups": 5},
                                  {"plant_spread": 0.2, "plant_groups": 8, "plant_nominal_groups": 8},
-                                 {"init_from": Path("no/such/cnt.pt")}])
+                                 {"init_from": Path("no/such/cnt.pt")}, {"rebound_penalty": -1.0},
+                                 {"rebound_ms": 0}])
 def test_bad_config_fails_before_any_work(tmp_path: Path, bad: dict) -> None:
     with pytest.raises(ValueError):
         exp.run(_tiny(tmp_path, **bad))

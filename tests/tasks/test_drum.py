@@ -125,6 +125,28 @@ def test_dense_critic_floor_keeps_a_real_strike_above_a_faint_one() -> None:
     assert soft[0].item() > soft[1].item()
 
 
+def test_rebounds_hand_worked() -> None:
+    onsets = torch.zeros(3, 100)
+    onsets[0, [10, 25, 31, 80]] = 1  # 25 is 15 ms after 10, 31 is 6 after 25, 80 is alone
+    onsets[1, [0, 20, 41]] = 1  # exactly 20 ms apart, then 21
+    assert drum.rebounds(onsets, 20).tolist() == [2.0, 1.0, 0.0]
+    assert drum.rebounds(onsets, 6).tolist() == [1.0, 0.0, 0.0]
+    with pytest.raises(ValueError, match="rebound_ms"):
+        drum.rebounds(onsets, 0)
+
+
+def test_rebound_penalty_costs_each_sounding_rebound() -> None:
+    # a full-speed strike from the top, then full speed down again at once: a second onset
+    x = _window([5])
+    y = torch.full((2, 1, 40), 30.0)
+    y[:, :, :10] = -30.0
+    y[1, :, 10:14] = -30.0  # network 2 keeps pressing: the stick comes back and strikes again
+    base = drum.make_critic(CFG, "dense")(x, y)
+    cost = drum.make_critic(CFG, "dense", rebound_penalty=2.0)(x, y)
+    assert cost[0].item() == base[0].item()  # one clean strike: no cost
+    assert cost[1].item() == pytest.approx(base[1].item() - 2.0)
+
+
 def _random_windows(b: int, seed: int = 0) -> tuple[torch.Tensor, torch.Tensor]:
     g = torch.Generator().manual_seed(seed)
     bins = (torch.rand(b, 30, generator=g) < 0.15).float()

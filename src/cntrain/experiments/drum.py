@@ -80,6 +80,10 @@ class DrumExperimentConfig(RunOptions):
     """Weight of the wide-kernel onset cosine in the dense critic."""
     count_penalty: float = 0.25
     """Score lost per onset more or fewer than the window's targets (soft, dense)."""
+    rebound_penalty: float = 0.0
+    """Beyond the paper: score lost per onset within rebound_ms after another (a sounding rebound)."""
+    rebound_ms: int = 20
+    """Window after an onset in which another onset counts as a rebound (rebound_penalty)."""
     continuation_ms: int = 50
     """The critic also scores this stretch of the next window, played with u = 0."""
     n_networks: int = 3
@@ -150,6 +154,8 @@ def validate(cfg: DrumExperimentConfig) -> None:
          "--n-train-rhythms, --n-val-rhythms and the test sets need at least one rhythm"),
         (cfg.critic in ("plain", "wide", "soft", "dense"), "--critic must be plain|wide|soft|dense"),
         (0 <= cfg.plant_spread < 1, "--plant-spread must be in [0, 1)"),
+        (cfg.rebound_penalty >= 0 and cfg.rebound_ms >= 1,
+         "--rebound-penalty must be >= 0 and --rebound-ms >= 1"),
         (cfg.plant_max_delay_ms >= 0, "--plant-max-delay-ms must be >= 0"),
         (cfg.plant_groups >= 1 and cfg.batch_size % cfg.plant_groups == 0,
          "--plant-groups must divide --batch-size"),
@@ -268,7 +274,8 @@ def make_trainer(cfg: DrumExperimentConfig) -> CollaborativeTrainer:
                                             cfg.plant_nominal_groups)
     critic = task.make_critic(tcfg, cfg.critic, soft_weight=cfg.soft_weight, count_penalty=cfg.count_penalty,
                               continuation_ms=cfg.continuation_ms, wide_weight=cfg.wide_weight,
-                              plant_spread=spread)
+                              plant_spread=spread, rebound_penalty=cfg.rebound_penalty,
+                              rebound_ms=cfg.rebound_ms)
 
     def network() -> nn.Module:
         return task.make_network(tcfg, cfg.hidden, cfg.network, cfg.kernel, cfg.precision, cfg.headroom)

@@ -32,7 +32,7 @@ from ..nets import Affine, mlp
 from .drum_plant import DrumConfig, PlantParams, StickState, commands_to_ms, simulate
 
 __all__ = ["CriticKind", "Precision", "Policy", "Playback", "PlantSpread", "window_inputs", "train_cosine",
-           "make_critic", "strict_cosine", "onset_breakdown", "merge_breakdowns",
+           "make_critic", "rebounds", "strict_cosine", "onset_breakdown", "merge_breakdowns",
            "timing_error_ms", "play", "make_network"]
 
 CriticKind = Literal["plain", "wide", "soft", "dense"]
@@ -170,7 +170,8 @@ def _simulate_groups(state: StickState, u_ms: Tensor, cfg: DrumConfig, plants: l
 def make_critic(cfg: DrumConfig, kind: CriticKind = "dense", wide_sigma_ms: float = 20.0,
                 soft_height: float = 0.1, soft_sigma_ms: float = 3.0, soft_floor: float = 0.5,
                 soft_weight: float = 0.5, continuation_ms: int = 50, count_penalty: float = 0.25,
-                wide_weight: float = 1.0, plant_spread: PlantSpread | None = None
+                wide_weight: float = 1.0, plant_spread: PlantSpread | None = None,
+                rebound_penalty: float = 0.0, rebound_ms: int = 20
                 ) -> Callable[[Tensor, Tensor], Tensor]:
     """Training critic ``critic(x: [B, 32], y: [N, B, 40]) -> [N, B]`` (higher is better).
 
@@ -189,6 +190,9 @@ def make_critic(cfg: DrumConfig, kind: CriticKind = "dense", wide_sigma_ms: floa
 
     Every kind but ``plain`` and ``wide`` also loses ``count_penalty`` per onset more or
     fewer than the targets (bounces and double strikes hardly change a smoothed cosine).
+    Beyond the paper, every kind can also lose ``rebound_penalty`` per onset that follows
+    another within ``rebound_ms`` (:func:`rebounds`: a sounding rebound; unlike the count
+    penalty, a missed target elsewhere in the window does not cancel it).
 
     The window's end state matters for the next one, so the plant runs ``continuation_ms``
     further with ``u = 0`` and the score covers that stretch too (against the look-ahead
@@ -228,10 +232,23 @@ def make_critic(cfg: DrumConfig, kind: CriticKind = "dense", wide_sigma_ms: floa
             weight = soft_weight if kind == "dense" else 1.0
             score = score + weight * train_cosine(bins, soft, cfg, soft_sigma_ms, soft_floor)
             score = score - count_penalty * (onsets.sum(-1) - bins.sum(-1)).abs()
+        if rebound_penalty:
+            score = score - rebound_penalty * rebounds(onsets, rebound_ms)
         return score.view(n, b)
 
     critic.__qualname__ = f"drum_critic[{kind}]"
     return critic
+
+
+def rebounds(onsets: Tensor, within_ms: int) -> Tensor:
+    """``onsets: [R, T]`` (0/1 per ms) -> ``[R]``: how many onsets follow another onset of
+    the same row by at most ``within_ms`` ms."""
+    if within_ms < 1:
+        raise ValueError(f"rebound_ms must be >= 1, got {within_ms}")
+    c = torch.nn.functional.pad(onsets.cumsum(-1), (within_ms + 1, 0))  # c[:, t + w + 1] = onsets before t+1
+    t = onsets.shape[-1]
+    before = c[:, within_ms:within_ms + t] - c[:, :t]  # onsets in [t - w, t - 1]
+    return (onsets * (before > 0).to(onsets.dtype)).sum(-1)
 
 
 def _bin_counts(times_ms: Sequence[float] | np.ndarray, n_bins: int, bin_ms: int) -> np.ndarray:
