@@ -10,6 +10,7 @@ import sys
 import torch
 
 from cntrain.core.checkpoint import read_checkpoint
+from cntrain.core.ensemble import EnsembleAverage
 from cntrain.tasks import pendulum as task
 
 ck = read_checkpoint(sys.argv[1])
@@ -46,3 +47,5 @@ for pad in ("hold", "net"):
     print(f"theta{chosen + 1} or the shifted last plan (pad {pad}): {r.mean():.2f}")
     r, _ = task.run_episodes(selector(nets, pad), seeds, apply=5)
     print(f"best of the {len(nets)} networks or the shifted last plan (pad {pad}): {r.mean():.2f}")
+r, _ = task.run_episodes(task.network_planner(EnsembleAverage(nets).eval()), seeds, apply=5)
+print(f"the average of the {len(nets)} networks' plans: {r.mean():.2f}")
