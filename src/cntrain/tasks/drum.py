@@ -245,7 +245,7 @@ def rebounds(onsets: Tensor, within_ms: int) -> Tensor:
     the same row by at most ``within_ms`` ms."""
     if within_ms < 1:
         raise ValueError(f"rebound_ms must be >= 1, got {within_ms}")
-    c = torch.nn.functional.pad(onsets.cumsum(-1), (within_ms + 1, 0))  # c[:, t + w + 1] = onsets before t+1
+    c = torch.nn.functional.pad(onsets.cumsum(-1), (within_ms + 1, 0))  # c[:, t + w + 1] = onsets in [0, t]
     t = onsets.shape[-1]
     before = c[:, within_ms:within_ms + t] - c[:, :t]  # onsets in [t - w, t - 1]
     return (onsets * (before > 0).to(onsets.dtype)).sum(-1)
