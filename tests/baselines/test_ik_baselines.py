@@ -37,7 +37,7 @@ def test_closest_reach_picks_the_member_nearest_the_target_and_pickles() -> None
     torch.save(ens, buf)
     buf.seek(0)
     again = torch.load(buf, weights_only=False)
-    assert again._chain is None  # rebuilt lazily from the stored URDF text
+    assert again.critic._chain is None  # rebuilt lazily from the stored URDF text
     torch.testing.assert_close(again(x), ens(x))
 
 

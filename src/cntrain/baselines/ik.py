@@ -21,10 +21,10 @@ from __future__ import annotations
 from collections.abc import Callable
 from typing import Any
 
-import torch
 from torch import Tensor, nn
 
-from ..tasks.ik import Sampler, pair_sampler
+from ..core.ensemble import BestByCritic
+from ..tasks.ik import ReachCritic, Sampler, pair_sampler
 from ..tasks.kinematics import KinematicChain
 from .supervised import SupervisedResult, train_supervised
 
@@ -33,32 +33,12 @@ Critic = Callable[[Tensor, Tensor], Tensor]
 __all__ = ["ClosestReach", "joint_ranges", "train_partitioned", "train_oracle"]
 
 
-class ClosestReach(nn.Module):
+class ClosestReach(BestByCritic):
     """Inference of the ensemble: ``x: [B, 3] -> q: [B, D]`` of the member whose FK is
-    closest to ``x`` (members tried in order, ties to the lower index)."""
+    closest to ``x`` (ties to the lower index): :class:`BestByCritic` with the IK critic."""
 
     def __init__(self, members: list[nn.Module], chain: KinematicChain) -> None:
-        super().__init__()
-        self.members = nn.ModuleList(members)
-        self.chain_spec = chain.to_dict()  # plain data, so the module pickles into checkpoints
-        self._chain: KinematicChain | None = chain
-
-    def __getstate__(self) -> dict[str, Any]:
-        state = dict(self.__dict__)
-        state["_chain"] = None
-        return state
-
-    @property
-    def chain(self) -> KinematicChain:
-        if self._chain is None:
-            self._chain = KinematicChain.from_dict(self.chain_spec)
-        return self._chain
-
-    def forward(self, x: Tensor) -> Tensor:
-        qs = torch.stack([m(x) for m in self.members])  # [K, B, D]
-        dist = (self.chain.fk(qs) - x.unsqueeze(0)).norm(dim=-1)  # [K, B]
-        best = dist.argmin(dim=0)  # [B]
-        return qs[best, torch.arange(x.shape[0])]
+        super().__init__(members, ReachCritic(chain))
 
 
 def joint_ranges(chain: KinematicChain, joint: int, parts: int) -> list[tuple[float, float]]:

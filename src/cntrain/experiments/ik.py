@@ -212,7 +212,7 @@ def run_size(cfg: IKConfig, chain: KinematicChain, width: int, x_val: Tensor, x_
         for i, net in enumerate(nets):
             rows[f"theta{i + 1}@{width}"] = _metrics(net, chain, x_test, jac, k)
             info["curves"][f"theta{i + 1}"] = (res.history.samples, neg_log_error(res.history.val_score, i))
-        best = BestByCritic(nets, task.ik_critic(chain, bounded=True)).eval()  # beyond the paper
+        best = BestByCritic(nets, critic).eval()  # beyond the paper; nets end inside the limits
         rows[f"cnt_best@{width}"] = _metrics(best, chain, x_test, jac, k)
         save_ik_checkpoint(out / "checkpoints" / f"cnt_best@{width}.pt", best, chain)
         trainer.save(out / "checkpoints" / f"cnt@{width}.pt")

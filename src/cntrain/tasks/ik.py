@@ -19,6 +19,7 @@ input ``q: [B, D]``, output xyz, critic ``-||FK(q) - g(q)||``.
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
+from typing import Any
 
 import torch
 from torch import Tensor, nn
@@ -69,11 +70,23 @@ def pair_sampler(chain: KinematicChain, restrict: tuple[int, float, float] | Non
 class ReachCritic:
     """``critic(x: [B, 3], y: [N, B, D]) -> -||FK(q) - x||: [N, B]``; ``bounded=False``
     maps raw outputs into the limits first (same map as :func:`bound_layers`).  A class
-    rather than a closure so that it pickles (``BestByCritic`` checkpoints hold it)."""
+    rather than a closure so that it pickles into checkpoints (``BestByCritic``, the
+    ensemble's :class:`~cntrain.baselines.ik.ClosestReach`): it pickles the chain as plain
+    data (:meth:`KinematicChain.to_dict`) and rebuilds it on first use."""
 
     def __init__(self, chain: KinematicChain, bounded: bool = True) -> None:
-        self.chain = chain
+        self.chain_spec = chain.to_dict()
+        self._chain: KinematicChain | None = chain
         self.bound = None if bounded else nn.Sequential(*bound_layers(chain))
+
+    def __getstate__(self) -> dict[str, Any]:
+        return {**self.__dict__, "_chain": None}
+
+    @property
+    def chain(self) -> KinematicChain:
+        if self._chain is None:
+            self._chain = KinematicChain.from_dict(self.chain_spec)
+        return self._chain
 
     def __call__(self, x: Tensor, y: Tensor) -> Tensor:
         q = y if self.bound is None else self.bound(y)
