@@ -15,12 +15,12 @@ def _tiny(tmp_path: Path, **kw: object) -> exp.DrumExperimentConfig:
     return exp.config_for("quick", **{**base, **kw})
 
 
-@pytest.mark.parametrize("validation", ["strict", "critic"])
+@pytest.mark.parametrize("validation", ["strict", "critic", "robust"])
 def test_validation_curves(tmp_path: Path, validation: str) -> None:
     results = exp.run(_tiny(tmp_path, validation=validation))
     curve = results["curves"]["theta1"][1]
     assert len(curve) == 2  # steps 4 and 8
-    if validation == "strict":  # cosines of the networks playing 2 validation rhythms
+    if validation != "critic":  # cosines of the networks playing 2 validation rhythms
         assert all(0.0 <= v <= 1.0 for v in curve)
     doc = json.loads((tmp_path / "run" / "results.json").read_text())
     assert doc["config"]["validation"] == validation
@@ -36,6 +36,18 @@ def test_strict_validation_scores_the_networks_playing_the_rhythms(tmp_path: Pat
     nets = trainer.ensemble.networks()
     expected, _ = exp.sim_cosines(nets, rhythms, cfg.task)
     assert trainer.validate(exp.torch.zeros(1, 32)) == pytest.approx([sum(c) / 2 for c in expected])
+
+
+def test_robust_validation_is_the_mean_over_the_nominal_and_corner_plants(tmp_path: Path) -> None:
+    cfg = _tiny(tmp_path)
+    rhythms = exp.material.random_rhythms(1, cfg.task, seed=2000)[0]
+    plants = [cfg.task.plant, *exp.task.PlantCorners(0.2, 2).plants(cfg.task.plant)]
+    nets = [exp.StrokeController(cfg.task)]  # timed by the nominal model: its score differs per plant
+    scripted = [exp.sim_cosines(nets, rhythms, cfg.task, p)[0][0][0] for p in plants]
+    assert scripted[0] > 0.99 and min(scripted[1:]) < 0.9
+    robust = exp.strict_val_score(rhythms, cfg.task, plants)(nets)  # type: ignore[arg-type]
+    assert robust == pytest.approx([sum(scripted) / 3])
+    assert exp.strict_val_score(rhythms, cfg.task)(nets) == pytest.approx([scripted[0]])  # type: ignore[arg-type]
 
 
 def test_bad_validation_choice(tmp_path: Path) -> None:

@@ -201,6 +201,38 @@ def test_plant_spread_nominal_groups_play_the_nominal_plant() -> None:
         drum.PlantSpread(0.2, 3, groups=4, nominal_groups=4)
 
 
+def test_corners_are_the_box_ends_and_the_critic_averages_the_three_plants() -> None:
+    box = drum.PlantCorners(0.2, 2)
+    slow, fast = box.plants(CFG.plant)
+    p = CFG.plant
+    assert (slow.tau_s, slow.restitution, slow.u_max, slow.delay_ms) == pytest.approx(
+        (1.2 * p.tau_s, 0.8 * p.restitution, 0.8 * p.u_max, 2))
+    assert (fast.tau_s, fast.restitution, fast.u_max, fast.delay_ms) == pytest.approx(
+        (0.8 * p.tau_s, 1.2 * p.restitution, 1.2 * p.u_max, 0))
+    x, y = _random_windows(16)
+    each = [drum.make_critic(dataclasses.replace(CFG, plant=q))(x, y) for q in (p, slow, fast)]
+    mean = drum.make_critic(CFG, corners=box)(x, y)
+    torch.testing.assert_close(mean, sum(each) / 3)
+    assert not torch.allclose(each[0], each[1])  # the corners do change the scores
+    with pytest.raises(ValueError, match="not both"):
+        drum.make_critic(CFG, corners=box, plant_spread=drum.PlantSpread())
+    with pytest.raises(ValueError, match="corner spread"):
+        drum.PlantCorners(1.0)
+
+
+def test_corners_rank_a_stroke_that_is_late_on_the_slow_plant_below_one_that_is_not() -> None:
+    # target in the bin at 50-59 ms; both strokes land on ms 0-9 of it on the nominal plant,
+    # but the full stroke from the top lands ~15 ms late on the slow corner, a low one ~5 ms
+    both = torch.cat([_window([5]), _window([5], phi=0.1)])
+    y = torch.zeros(1, 2, 40)
+    y[0, 0, :] = -30.0  # from the top at once: lands at 50 ms
+    y[0, 1, 8:] = -30.0  # from 0.1 rad after 40 ms: lands at 40 + 12 = 52 ms
+    nominal = drum.make_critic(CFG)(both, y)[0]
+    robust = drum.make_critic(CFG, corners=drum.PlantCorners(0.2, 2))(both, y)[0]
+    assert nominal[0] > 0 and nominal[1] > 0
+    assert robust[1] - robust[0] > nominal[1] - nominal[0]
+
+
 def test_unknown_critic_kind() -> None:
     with pytest.raises(ValueError, match="plain"):
         drum.make_critic(CFG, "nope")  # type: ignore[arg-type]

@@ -31,7 +31,7 @@ from ..tasks import drum as task
 from ..tasks import drum_material as material
 from ..tasks import drum_real as real
 from ..tasks.drum import CriticKind, Precision
-from ..tasks.drum_plant import DrumConfig
+from ..tasks.drum_plant import DrumConfig, PlantParams
 from .common import RunOptions, output_folder, plot_curves, preset, require, training_checks, write_json
 from .drum_report import PAPER, plot_performance, table
 
@@ -84,6 +84,13 @@ class DrumExperimentConfig(RunOptions):
     """Beyond the paper: score lost per onset within rebound_ms after another (a sounding rebound)."""
     rebound_ms: int = 20
     """Window after an onset in which another onset counts as a rebound (rebound_penalty)."""
+    corners: bool = False
+    """Beyond the paper: the critic scores every window as the mean over the nominal plant and
+    the slow and fast corners of a mismatch box (corner_spread, corner_delay_ms)."""
+    corner_spread: float = 0.2
+    """Corners: relative change of tau, restitution and the command limit (the spec's "up to 20%")."""
+    corner_delay_ms: int = 2
+    """Corners: actuation delay of the slow corner (ms)."""
     continuation_ms: int = 50
     """The critic also scores this stretch of the next window, played with u = 0."""
     n_networks: int = 3
@@ -114,11 +121,12 @@ class DrumExperimentConfig(RunOptions):
     """Playable random rhythms for validation (their own seed)."""
     n_val_metric: int = 16
     """Metric patterns for validation (their own seed; strict validation only)."""
-    validation: Literal["strict", "critic"] = "strict"
+    validation: Literal["strict", "critic", "robust"] = "strict"
     """What picks each network's kept parameters (every eval_every steps): strict -- the
     paper's strict 10 ms cosine of the network playing the validation rhythms closed loop;
-    critic -- the mean training-critic score on the validation rhythms' windows (generated
-    stick states), the trainer's default."""
+    robust (beyond the paper) -- the same, averaged over the nominal plant and the two corner
+    plants (corner_spread, corner_delay_ms); critic -- the mean training-critic score on the
+    validation rhythms' windows (generated stick states), the trainer's default."""
     n_test_random: int = 16
     """Held-out playable random rhythms (fixed seed, apart from training)."""
     n_test_metric: int = 16
@@ -166,7 +174,11 @@ def validate(cfg: DrumExperimentConfig) -> None:
         (cfg.kernel >= 1 and cfg.kernel % 2 == 1, "--kernel must be an odd number of bins"),
         (cfg.headroom >= 1.0, "--headroom must be >= 1 (the outputs must reach the plant's limit)"),
         (cfg.precision in ("float32", "bfloat16"), "--precision must be float32|bfloat16"),
-        (cfg.validation in ("strict", "critic"), "--validation must be strict|critic"),
+        (cfg.validation in ("strict", "critic", "robust"), "--validation must be strict|critic|robust"),
+        (0 <= cfg.corner_spread < 1 and cfg.corner_delay_ms >= 0,
+         "--corner-spread must be in [0, 1) and --corner-delay-ms >= 0"),
+        (not (cfg.corners and (cfg.plant_spread or cfg.plant_max_delay_ms)),
+         "--corners and --plant-spread/--plant-max-delay-ms are two kinds of plant randomisation: use one"),
         (cfg.n_val_metric >= 0, "--n-val-metric must be >= 0"),
         (cfg.replay_rounds >= 0 and cfg.n_replay_rhythms >= 1, "--replay-rounds must be >= 0, "
          "--n-replay-rhythms >= 1"),
@@ -188,32 +200,33 @@ class _PerRow(nn.Module):
         return torch.cat([p(c) for p, c in zip(self.policies, x.chunk(len(self.policies)), strict=True)])
 
 
-def sim_cosines(policies: list[Any], rhythms: list[material.Rhythm],
-                tcfg: DrumConfig) -> tuple[list[list[float]], task.Playback]:
-    """Strict cosine of every policy on every rhythm (nominal plant, closed loop, state
-    carried over): ``[policies][rhythms]``, and the playback (rows ``[k*R, (k+1)*R)``:
-    policy k).  The rhythms must share one duration."""
+def sim_cosines(policies: list[Any], rhythms: list[material.Rhythm], tcfg: DrumConfig,
+                plant: PlantParams | None = None) -> tuple[list[list[float]], task.Playback]:
+    """Strict cosine of every policy on every rhythm (closed loop, state carried over, on
+    ``plant``, default the nominal one): ``[policies][rhythms]``, and the playback (rows
+    ``[k*R, (k+1)*R)``: policy k).  The rhythms must share one duration."""
     k, n, dur = len(policies), len(rhythms), rhythms[0].duration_ms
     player = _PerRow(policies) if k > 1 else policies[0]
-    played = task.play(player, material.to_grid(rhythms, dur).repeat(k, 1), tcfg)
+    played = task.play(player, material.to_grid(rhythms, dur).repeat(k, 1), tcfg, plant)
     cos = [[task.strict_cosine(r.onsets_ms, played.onset_times(i * n + j), dur)
             for j, r in enumerate(rhythms)] for i in range(k)]
     return cos, played
 
 
-def strict_val_score(rhythms: list[material.Rhythm], tcfg: DrumConfig
-                     ) -> Callable[[list[nn.Module]], list[float]]:
+def strict_val_score(rhythms: list[material.Rhythm], tcfg: DrumConfig,
+                     plants: list[PlantParams] | None = None) -> Callable[[list[nn.Module]], list[float]]:
     """The trainer's ``val_score`` for ``--validation strict``: the mean strict cosine of
     each network playing ``rhythms`` closed loop (:func:`sim_cosines`; the test's protocol on
     validation rhythms) instead of the mean critic score on fixed windows.  Training itself
     (batches, critic, Eq. 1-3) is unchanged; only which parameters are kept as each
     network's best differs.  The dense critic's optimum is not the metric's: at the quick
     budget a higher validation critic score often went with a lower strict cosine
-    (``docs/results/drum-quick-ablation/``)."""
+    (``docs/results/drum-quick-ablation/``).  With ``plants`` (``--validation robust``) the
+    score is the mean over those plants instead of the nominal plant alone."""
     @torch.no_grad()
     def score(networks: list[nn.Module]) -> list[float]:
-        cos, _ = sim_cosines(networks, rhythms, tcfg)
-        return [float(np.mean(c)) for c in cos]
+        per_plant = [sim_cosines(networks, rhythms, tcfg, p)[0] for p in plants or [tcfg.plant]]
+        return [float(np.mean([np.mean(cos[i]) for cos in per_plant])) for i in range(len(networks))]
     return score
 
 
@@ -272,20 +285,22 @@ def make_trainer(cfg: DrumExperimentConfig) -> CollaborativeTrainer:
     tcfg = cfg.task
     spread = task.PlantSpread.unless_nominal(cfg.plant_spread, cfg.plant_max_delay_ms, cfg.plant_groups,
                                             cfg.plant_nominal_groups)
+    box = task.PlantCorners(cfg.corner_spread, cfg.corner_delay_ms)
     critic = task.make_critic(tcfg, cfg.critic, soft_weight=cfg.soft_weight, count_penalty=cfg.count_penalty,
                               continuation_ms=cfg.continuation_ms, wide_weight=cfg.wide_weight,
                               plant_spread=spread, rebound_penalty=cfg.rebound_penalty,
-                              rebound_ms=cfg.rebound_ms)
+                              rebound_ms=cfg.rebound_ms, corners=box if cfg.corners else None)
 
     def network() -> nn.Module:
         return task.make_network(tcfg, cfg.hidden, cfg.network, cfg.kernel, cfg.precision, cfg.headroom)
 
     # strict validation: the same rhythms as the critic's validation windows, plus metric patterns
     val_score = None
-    if cfg.validation == "strict":
+    if cfg.validation in ("strict", "robust"):
         rhythms = (material.random_rhythms(cfg.n_val_rhythms, tcfg, seed=2000 + cfg.seed)[0]
                    + material.metric_patterns(cfg.n_val_metric, tcfg, 2000 + cfg.seed + 1))
-        val_score = strict_val_score(rhythms, tcfg)
+        plants = [tcfg.plant, *box.plants(tcfg.plant)] if cfg.validation == "robust" else None
+        val_score = strict_val_score(rhythms, tcfg, plants)
     return CollaborativeTrainer(network, critic, n_networks=cfg.n_networks, lr=cfg.lr,
                                 batch_size=cfg.batch_size, seed=cfg.seed,
                                 backend="loop" if cfg.network == "conv" else "auto", lr_schedule="cosine",
@@ -361,8 +376,9 @@ def _run(cfg: DrumExperimentConfig, t0: float) -> dict[str, Any]:
         "sim_set": {"random": cfg.n_test_random, "metric": cfg.n_test_metric, "seed": TEST_SEED},
         "curves": curves,
     }
-    y_label = ("validation strict cosine (closed loop)" if cfg.validation == "strict"
-               else f"validation critic score ({cfg.critic})")
+    y_label = {"strict": "validation strict cosine (closed loop)",
+               "robust": "validation strict cosine (closed loop, mean over nominal + corners)",
+               "critic": f"validation critic score ({cfg.critic})"}[cfg.validation]
     plot_curves(cfg.out / "curves.png", curves, "samples seen", y_label,
                 "Drum: CNT training")
     plot_performance(cfg.out / "performance.png", performance, cnt_play, result.chosen, script_play,

@@ -8,7 +8,7 @@ from typing import Any
 
 import numpy as np
 
-from ..tasks.drum import PlantSpread, Playback
+from ..tasks.drum import PlantCorners, PlantSpread, Playback
 from ..tasks.drum_material import Rhythm
 from ..tasks.drum_plant import DrumConfig
 
@@ -55,6 +55,9 @@ def table(results: dict[str, Any]) -> str:
         f"{results['wall_s']:.0f} s; network `{cfg.network}` {list(cfg.hidden)}, batch {cfg.batch_size}, "
         f"critic `{cfg.critic}`, validation `{cfg.validation}`, headroom {cfg.headroom:g}"
         + (f", training plants randomised ({spread.describe()})" if spread else "")
+        + (f", critic {PlantCorners(cfg.corner_spread, cfg.corner_delay_ms).describe()}"
+           if cfg.corners else "")
+        + (f", rebound penalty {cfg.rebound_penalty:g}" if cfg.rebound_penalty else "")
         + "; "
         f"inference network (paper: one at random): {results['chosen']}.",
         f"- sim: {results['sim_set']['random']} held-out playable random rhythms + "

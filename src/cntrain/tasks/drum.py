@@ -31,7 +31,8 @@ from torch.nn import functional as F
 from ..nets import Affine, mlp
 from .drum_plant import DrumConfig, PlantParams, StickState, commands_to_ms, simulate
 
-__all__ = ["CriticKind", "Precision", "Policy", "Playback", "PlantSpread", "window_inputs", "train_cosine",
+__all__ = ["CriticKind", "Precision", "Policy", "Playback", "PlantSpread", "PlantCorners",
+           "window_inputs", "train_cosine",
            "make_critic", "rebounds", "strict_cosine", "onset_breakdown", "merge_breakdowns",
            "timing_error_ms", "play", "make_network"]
 
@@ -149,6 +150,41 @@ class PlantSpread:
                 if g >= self.nominal_groups else nominal for g in range(self.groups)]
 
 
+@dataclass(frozen=True)
+class PlantCorners:
+    """Robust critic (beyond the paper): every window is also played on the two corners of
+    a mismatch box that bound a stroke's timing, and its score is the mean over the nominal
+    plant and both corners.
+
+    ``slow``: ``tau_s x (1 + spread)``, ``restitution x (1 - spread)``, ``u_max x (1 - spread)``
+    and a ``delay_ms`` actuation delay (the motor slower, weaker and late); ``fast``: the
+    opposite factors and no delay.  Unlike :class:`PlantSpread` the plants are fixed, and
+    every window meets all three, so a stroke that only works on the nominal plant loses
+    on every window instead of on the windows that drew a far plant."""
+
+    spread: float = 0.2
+    """Relative half-width of the box on tau, restitution and the command limit."""
+    delay_ms: int = 2
+    """Actuation delay of the slow corner (ms)."""
+
+    def __post_init__(self) -> None:
+        if not 0 <= self.spread < 1 or self.delay_ms < 0:
+            raise ValueError(f"corner spread must be in [0, 1) and delay_ms >= 0, got {self}")
+
+    def plants(self, nominal: PlantParams) -> list[PlantParams]:
+        """``[slow, fast]`` around ``nominal``."""
+        def corner(sign: int, delay_ms: int) -> PlantParams:
+            s = sign * self.spread
+            return dataclasses.replace(nominal, tau_s=nominal.tau_s * (1 + s), delay_ms=delay_ms,
+                                       restitution=nominal.restitution * (1 - s),
+                                       u_max=nominal.u_max * (1 - s))
+        return [corner(1, self.delay_ms), corner(-1, 0)]
+
+    def describe(self) -> str:
+        return (f"mean over nominal, slow (tau x{1 + self.spread:g}, restitution and limit "
+                f"x{1 - self.spread:g}, delay {self.delay_ms} ms) and fast corner")
+
+
 def _simulate_groups(state: StickState, u_ms: Tensor, cfg: DrumConfig, plants: list[PlantParams],
                      n: int) -> tuple[Tensor, Tensor, Tensor]:
     """``u_ms: [n * b, T]`` (network-major) played with window ``j`` of every network on
@@ -171,8 +207,8 @@ def make_critic(cfg: DrumConfig, kind: CriticKind = "dense", wide_sigma_ms: floa
                 soft_height: float = 0.1, soft_sigma_ms: float = 3.0, soft_floor: float = 0.5,
                 soft_weight: float = 0.5, continuation_ms: int = 50, count_penalty: float = 0.25,
                 wide_weight: float = 1.0, plant_spread: PlantSpread | None = None,
-                rebound_penalty: float = 0.0, rebound_ms: int = 20
-                ) -> Callable[[Tensor, Tensor], Tensor]:
+                rebound_penalty: float = 0.0, rebound_ms: int = 20,
+                corners: PlantCorners | None = None) -> Callable[[Tensor, Tensor], Tensor]:
     """Training critic ``critic(x: [B, 32], y: [N, B, 40]) -> [N, B]`` (higher is better).
 
     Each of the N * B command windows is played on the nominal plant from the state in x;
@@ -193,6 +229,8 @@ def make_critic(cfg: DrumConfig, kind: CriticKind = "dense", wide_sigma_ms: floa
     Beyond the paper, every kind can also lose ``rebound_penalty`` per onset that follows
     another within ``rebound_ms`` (:func:`rebounds`: a sounding rebound; unlike the count
     penalty, a missed target elsewhere in the window does not cancel it).
+    With ``corners`` (beyond the paper) the score is the mean over the nominal plant and the
+    two corner plants (:class:`PlantCorners`).
 
     The window's end state matters for the next one, so the plant runs ``continuation_ms``
     further with ``u = 0`` and the score covers that stretch too (against the look-ahead
@@ -203,25 +241,13 @@ def make_critic(cfg: DrumConfig, kind: CriticKind = "dense", wide_sigma_ms: floa
         raise ValueError(f"critic kind must be plain|wide|soft|dense, got {kind!r}")
     if not 0 <= continuation_ms <= cfg.lookahead_ms or continuation_ms % cfg.bin_ms:
         raise ValueError(f"continuation_ms must be a multiple of {cfg.bin_ms} in [0, {cfg.lookahead_ms}]")
+    if corners is not None and plant_spread is not None:
+        raise ValueError("use one of plant_spread (random plants) and corners (fixed plants), not both")
 
-    def critic(x: Tensor, y: Tensor) -> Tensor:
-        n, b, k = y.shape
-        xs = x.unsqueeze(0).expand(n, b, x.shape[-1]).reshape(n * b, -1)
-        state = StickState(xs[:, 0] * cfg.phi_max, xs[:, 1] * cfg.command_scale,
-                           torch.zeros(n * b, cfg.plant.delay_ms))
-        u = commands_to_ms(y.reshape(n * b, k), cfg)
-        u = torch.cat([u, u.new_zeros(n * b, continuation_ms)], -1)
-        if plant_spread is None:
-            trace = simulate(state, u, cfg)
-            phi, omega, loud = trace.phi, trace.omega, trace.loudness
-        else:
-            if b % plant_spread.groups:
-                raise ValueError(f"batch size {b} is not a multiple of the plant groups "
-                                 f"({plant_spread.groups}); change one of them")
-            phi, omega, loud = _simulate_groups(state, u, cfg, plant_spread.draw(cfg.plant, x), n)
-        bins = xs[:, 2 : 2 + cfg.n_bins + continuation_ms // cfg.bin_ms]
-        score = torch.zeros(n * b)
-        onsets = (loud > 0).to(y.dtype)
+    def score_trace(bins: Tensor, phi: Tensor, omega: Tensor, loud: Tensor) -> Tensor:
+        """``bins: [R, bins]`` against one played trace (``[R, T]`` each) -> ``[R]``."""
+        score = torch.zeros(bins.shape[0])
+        onsets = (loud > 0).to(phi.dtype)
         if kind in ("plain", "dense"):
             score = score + train_cosine(bins, onsets, cfg, cfg.sigma_ms)
         if kind == "wide" or (kind == "dense" and wide_weight):
@@ -234,6 +260,27 @@ def make_critic(cfg: DrumConfig, kind: CriticKind = "dense", wide_sigma_ms: floa
             score = score - count_penalty * (onsets.sum(-1) - bins.sum(-1)).abs()
         if rebound_penalty:
             score = score - rebound_penalty * rebounds(onsets, rebound_ms)
+        return score
+
+    def critic(x: Tensor, y: Tensor) -> Tensor:
+        n, b, k = y.shape
+        xs = x.unsqueeze(0).expand(n, b, x.shape[-1]).reshape(n * b, -1)
+        phi0, omega0 = xs[:, 0] * cfg.phi_max, xs[:, 1] * cfg.command_scale
+        u = commands_to_ms(y.reshape(n * b, k), cfg)
+        u = torch.cat([u, u.new_zeros(n * b, continuation_ms)], -1)
+        bins = xs[:, 2 : 2 + cfg.n_bins + continuation_ms // cfg.bin_ms]
+        if plant_spread is not None:
+            if b % plant_spread.groups:
+                raise ValueError(f"batch size {b} is not a multiple of the plant groups "
+                                 f"({plant_spread.groups}); change one of them")
+            state = StickState(phi0, omega0, torch.zeros(n * b, 0))
+            score = score_trace(bins, *_simulate_groups(state, u, cfg, plant_spread.draw(cfg.plant, x), n))
+        else:
+            plants = [cfg.plant, *(corners.plants(cfg.plant) if corners is not None else [])]
+            score = torch.zeros(n * b)
+            for p in plants:  # every window on every plant; the mean of the scores
+                trace = simulate(StickState(phi0, omega0, torch.zeros(n * b, p.delay_ms)), u, cfg, p)
+                score = score + score_trace(bins, trace.phi, trace.omega, trace.loudness) / len(plants)
         return score.view(n, b)
 
     critic.__qualname__ = f"drum_critic[{kind}]"
