@@ -50,11 +50,11 @@ def test_plant_spread_trains_and_is_reported(tmp_path: Path) -> None:
 
 def test_corners_train_and_are_reported(tmp_path: Path) -> None:
     cfg = _tiny(tmp_path, corners=True, corner_spread=0.1, corner_delay_ms=3, rebound_penalty=0.25,
-                max_steps=4, eval_every=4, replay_rounds=0)
+                height_penalty=0.5, max_steps=4, eval_every=4, replay_rounds=0)
     exp.run(cfg)
     table = (tmp_path / "run" / "table.md").read_text()
     assert "slow (tau x1.1, restitution and limit x0.9, delay 3 ms)" in table
-    assert "rebound penalty 0.25" in table
+    assert "rebound penalty 0.25" in table and "height penalty 0.5" in table
     assert json.loads((tmp_path / "run" / "config.json").read_text())["corners"] is True
 
 
@@ -104,6 +104,7 @@ def test_empty_performance_is_scored_as_defined(tmp_path: Path) -> None:
                                  {"plant_spread": 0.2, "plant_groups": 8, "plant_nominal_groups": 8},
                                  {"init_from": Path("no/such/cnt.pt")}, {"rebound_penalty": -1.0},
                                  {"rebound_ms": 0}, {"corner_spread": 1.0}, {"corner_delay_ms": -1},
+                                 {"height_penalty": -0.5},
                                  {"corners": True, "plant_spread": 0.2, "plant_groups": 8}])
 def test_bad_config_fails_before_any_work(tmp_path: Path, bad: dict) -> None:
     with pytest.raises(ValueError):

@@ -84,6 +84,8 @@ class DrumExperimentConfig(RunOptions):
     """Beyond the paper: score lost per onset within rebound_ms after another (a sounding rebound)."""
     rebound_ms: int = 20
     """Window after an onset in which another onset counts as a rebound (rebound_penalty)."""
+    height_penalty: float = 0.0
+    """Beyond the paper: score lost per radian of the stick's mean angle over a window (short strokes)."""
     corners: bool = False
     """Beyond the paper: the critic scores every window as the mean over the nominal plant and
     the slow and fast corners of a mismatch box (corner_spread, corner_delay_ms)."""
@@ -175,6 +177,7 @@ def validate(cfg: DrumExperimentConfig) -> None:
         (cfg.headroom >= 1.0, "--headroom must be >= 1 (the outputs must reach the plant's limit)"),
         (cfg.precision in ("float32", "bfloat16"), "--precision must be float32|bfloat16"),
         (cfg.validation in ("strict", "critic", "robust"), "--validation must be strict|critic|robust"),
+        (cfg.height_penalty >= 0, "--height-penalty must be >= 0"),
         (0 <= cfg.corner_spread < 1 and cfg.corner_delay_ms >= 0,
          "--corner-spread must be in [0, 1) and --corner-delay-ms >= 0"),
         (not (cfg.corners and (cfg.plant_spread or cfg.plant_max_delay_ms)),
@@ -289,7 +292,8 @@ def make_trainer(cfg: DrumExperimentConfig) -> CollaborativeTrainer:
     critic = task.make_critic(tcfg, cfg.critic, soft_weight=cfg.soft_weight, count_penalty=cfg.count_penalty,
                               continuation_ms=cfg.continuation_ms, wide_weight=cfg.wide_weight,
                               plant_spread=spread, rebound_penalty=cfg.rebound_penalty,
-                              rebound_ms=cfg.rebound_ms, corners=box if cfg.corners else None)
+                              rebound_ms=cfg.rebound_ms, corners=box if cfg.corners else None,
+                              height_penalty=cfg.height_penalty)
 
     def network() -> nn.Module:
         return task.make_network(tcfg, cfg.hidden, cfg.network, cfg.kernel, cfg.precision, cfg.headroom)
