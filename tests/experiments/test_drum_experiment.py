@@ -54,7 +54,7 @@ def test_corners_train_and_are_reported(tmp_path: Path) -> None:
     exp.run(cfg)
     table = (tmp_path / "run" / "table.md").read_text()
     assert "slow (tau x1.1, restitution and limit x0.9, delay 3 ms)" in table
-    assert "rebound penalty 0.25" in table and "height penalty 0.5" in table
+    assert "rebound penalty 0.25" in table and "height penalty 0.5 above 0.2 rad" in table
     assert json.loads((tmp_path / "run" / "config.json").read_text())["corners"] is True
 
 

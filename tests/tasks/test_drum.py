@@ -201,13 +201,15 @@ def test_plant_spread_nominal_groups_play_the_nominal_plant() -> None:
         drum.PlantSpread(0.2, 3, groups=4, nominal_groups=4)
 
 
-def test_height_penalty_costs_the_mean_stick_angle() -> None:
+def test_height_penalty_costs_the_mean_height_above_the_free_height() -> None:
     # a stick held still at 0.5 rad (zero commands) and one at rest on the head
     x = torch.cat([_window([], phi=0.5), _window([], phi=0.0)])
     y = torch.zeros(3, 2, 40)
     base = drum.make_critic(CFG)(x, y)
-    cost = drum.make_critic(CFG, height_penalty=2.0)(x, y)
+    cost = drum.make_critic(CFG, height_penalty=2.0, height_free=0.0)(x, y)
     torch.testing.assert_close(base - cost, torch.tensor([[1.0, 0.0]]).expand(3, 2))
+    above = drum.make_critic(CFG, height_penalty=2.0, height_free=0.2)(x, y)  # only the 0.3 rad above
+    torch.testing.assert_close(base - above, torch.tensor([[0.6, 0.0]]).expand(3, 2))
 
 
 def test_corners_are_the_box_ends_and_the_critic_averages_the_three_plants() -> None:

@@ -85,7 +85,10 @@ class DrumExperimentConfig(RunOptions):
     rebound_ms: int = 20
     """Window after an onset in which another onset counts as a rebound (rebound_penalty)."""
     height_penalty: float = 0.0
-    """Beyond the paper: score lost per radian of the stick's mean angle over a window (short strokes)."""
+    """Beyond the paper: score lost per radian of the stick's mean height above height_free over a
+    window (a preference for short strokes)."""
+    height_free: float = 0.2
+    """Height (rad) up to which height_penalty costs nothing."""
     corners: bool = False
     """Beyond the paper: the critic scores every window as the mean over the nominal plant and
     the slow and fast corners of a mismatch box (corner_spread, corner_delay_ms)."""
@@ -177,7 +180,7 @@ def validate(cfg: DrumExperimentConfig) -> None:
         (cfg.headroom >= 1.0, "--headroom must be >= 1 (the outputs must reach the plant's limit)"),
         (cfg.precision in ("float32", "bfloat16"), "--precision must be float32|bfloat16"),
         (cfg.validation in ("strict", "critic", "robust"), "--validation must be strict|critic|robust"),
-        (cfg.height_penalty >= 0, "--height-penalty must be >= 0"),
+        (cfg.height_penalty >= 0 and cfg.height_free >= 0, "--height-penalty and --height-free must be >= 0"),
         (0 <= cfg.corner_spread < 1 and cfg.corner_delay_ms >= 0,
          "--corner-spread must be in [0, 1) and --corner-delay-ms >= 0"),
         (not (cfg.corners and (cfg.plant_spread or cfg.plant_max_delay_ms)),
@@ -293,7 +296,7 @@ def make_trainer(cfg: DrumExperimentConfig) -> CollaborativeTrainer:
                               continuation_ms=cfg.continuation_ms, wide_weight=cfg.wide_weight,
                               plant_spread=spread, rebound_penalty=cfg.rebound_penalty,
                               rebound_ms=cfg.rebound_ms, corners=box if cfg.corners else None,
-                              height_penalty=cfg.height_penalty)
+                              height_penalty=cfg.height_penalty, height_free=cfg.height_free)
 
     def network() -> nn.Module:
         return task.make_network(tcfg, cfg.hidden, cfg.network, cfg.kernel, cfg.precision, cfg.headroom)

@@ -58,7 +58,8 @@ def table(results: dict[str, Any]) -> str:
         + (f", critic {PlantCorners(cfg.corner_spread, cfg.corner_delay_ms).describe()}"
            if cfg.corners else "")
         + (f", rebound penalty {cfg.rebound_penalty:g}" if cfg.rebound_penalty else "")
-        + (f", height penalty {cfg.height_penalty:g}" if cfg.height_penalty else "")
+        + (f", height penalty {cfg.height_penalty:g} above {cfg.height_free:g} rad"
+           if cfg.height_penalty else "")
         + "; "
         f"inference network (paper: one at random): {results['chosen']}.",
         f"- sim: {results['sim_set']['random']} held-out playable random rhythms + "

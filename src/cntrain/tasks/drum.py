@@ -208,8 +208,8 @@ def make_critic(cfg: DrumConfig, kind: CriticKind = "dense", wide_sigma_ms: floa
                 soft_weight: float = 0.5, continuation_ms: int = 50, count_penalty: float = 0.25,
                 wide_weight: float = 1.0, plant_spread: PlantSpread | None = None,
                 rebound_penalty: float = 0.0, rebound_ms: int = 20,
-                corners: PlantCorners | None = None, height_penalty: float = 0.0
-                ) -> Callable[[Tensor, Tensor], Tensor]:
+                corners: PlantCorners | None = None, height_penalty: float = 0.0,
+                height_free: float = 0.2) -> Callable[[Tensor, Tensor], Tensor]:
     """Training critic ``critic(x: [B, 32], y: [N, B, 40]) -> [N, B]`` (higher is better).
 
     Each of the N * B command windows is played on the nominal plant from the state in x;
@@ -232,10 +232,10 @@ def make_critic(cfg: DrumConfig, kind: CriticKind = "dense", wide_sigma_ms: floa
     penalty, a missed target elsewhere in the window does not cancel it).
     With ``corners`` (beyond the paper) the score is the mean over the nominal plant and the
     two corner plants (:class:`PlantCorners`).
-    Beyond the paper, ``height_penalty`` costs that much per radian of the stick's mean angle
-    over the played window: a preference for short strokes from near the head, whose timing
+    Beyond the paper, ``height_penalty`` costs that much per radian of the stick's mean height
+    above ``height_free`` over the played window: a preference for short strokes, whose timing
     depends less on the plant (a stroke's travel time is what a slower or weaker motor
-    stretches).
+    stretches; from 0.2 rad a full-speed stroke takes 18 ms on the nominal plant).
 
     The window's end state matters for the next one, so the plant runs ``continuation_ms``
     further with ``u = 0`` and the score covers that stretch too (against the look-ahead
@@ -266,7 +266,7 @@ def make_critic(cfg: DrumConfig, kind: CriticKind = "dense", wide_sigma_ms: floa
         if rebound_penalty:
             score = score - rebound_penalty * rebounds(onsets, rebound_ms)
         if height_penalty:
-            score = score - height_penalty * phi.mean(-1)
+            score = score - height_penalty * (phi - height_free).clamp_min(0).mean(-1)
         return score
 
     def critic(x: Tensor, y: Tensor) -> Tensor:
