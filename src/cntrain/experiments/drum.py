@@ -125,7 +125,7 @@ class DrumExperimentConfig(RunOptions):
     n_val_rhythms: int = 16
     """Playable random rhythms for validation (their own seed)."""
     n_val_metric: int = 16
-    """Metric patterns for validation (their own seed; strict validation only)."""
+    """Metric patterns for validation (their own seed; strict and robust validation only)."""
     validation: Literal["strict", "critic", "robust"] = "strict"
     """What picks each network's kept parameters (every eval_every steps): strict -- the
     paper's strict 10 ms cosine of the network playing the validation rhythms closed loop;
