@@ -306,7 +306,7 @@ def make_trainer(cfg: DrumExperimentConfig) -> CollaborativeTrainer:
     if cfg.validation in ("strict", "robust"):
         rhythms = (material.random_rhythms(cfg.n_val_rhythms, tcfg, seed=2000 + cfg.seed)[0]
                    + material.metric_patterns(cfg.n_val_metric, tcfg, 2000 + cfg.seed + 1))
-        plants = [tcfg.plant, *box.plants(tcfg.plant)] if cfg.validation == "robust" else None
+        plants = box.with_nominal(tcfg.plant) if cfg.validation == "robust" else None
         val_score = strict_val_score(rhythms, tcfg, plants)
     return CollaborativeTrainer(network, critic, n_networks=cfg.n_networks, lr=cfg.lr,
                                 batch_size=cfg.batch_size, seed=cfg.seed,

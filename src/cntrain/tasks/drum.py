@@ -180,6 +180,10 @@ class PlantCorners:
                                        u_max=nominal.u_max * (1 - s))
         return [corner(1, self.delay_ms), corner(-1, 0)]
 
+    def with_nominal(self, nominal: PlantParams) -> list[PlantParams]:
+        """``[nominal, slow, fast]``: the plants the critic and robust validation average over."""
+        return [nominal, *self.plants(nominal)]
+
     def describe(self) -> str:
         return (f"mean over nominal, slow (tau x{1 + self.spread:g}, restitution and limit "
                 f"x{1 - self.spread:g}, delay {self.delay_ms} ms) and fast corner")
@@ -283,11 +287,10 @@ def make_critic(cfg: DrumConfig, kind: CriticKind = "dense", wide_sigma_ms: floa
             state = StickState(phi0, omega0, torch.zeros(n * b, 0))
             score = score_trace(bins, *_simulate_groups(state, u, cfg, plant_spread.draw(cfg.plant, x), n))
         else:
-            plants = [cfg.plant, *(corners.plants(cfg.plant) if corners is not None else [])]
-            score = torch.zeros(n * b)
-            for p in plants:  # every window on every plant; the mean of the scores
-                trace = simulate(StickState(phi0, omega0, torch.zeros(n * b, p.delay_ms)), u, cfg, p)
-                score = score + score_trace(bins, trace.phi, trace.omega, trace.loudness) / len(plants)
+            plants = corners.with_nominal(cfg.plant) if corners is not None else [cfg.plant]
+            traces = [simulate(StickState(phi0, omega0, torch.zeros(n * b, p.delay_ms)), u, cfg, p)
+                      for p in plants]  # every window on every plant; the mean of the scores
+            score = torch.stack([score_trace(bins, t.phi, t.omega, t.loudness) for t in traces]).mean(0)
         return score.view(n, b)
 
     critic.__qualname__ = f"drum_critic[{kind}]"
