@@ -147,6 +147,35 @@ def test_rebound_penalty_costs_each_sounding_rebound() -> None:
     assert cost[1].item() == pytest.approx(base[1].item() - 2.0)
 
 
+def test_window_strict_cosine_hand_worked() -> None:
+    bins = torch.zeros(4, 3)
+    bins[0, 1] = 1  # target in bin 1 = ms 10-19
+    bins[1, 1] = 1
+    bins[2, [0, 2]] = 1
+    onsets = torch.zeros(4, 30)
+    onsets[0, 19] = 1  # last ms of the bin: exact
+    onsets[1, 20] = 1  # 1 ms outside: wrong
+    onsets[2, [3, 5, 25]] = 1  # two in bin 0, one in bin 2: (2 + 1) / (sqrt(2) sqrt(5))
+    got = drum.window_strict_cosine(bins, onsets, 10)  # row 3: both empty
+    assert got.tolist() == pytest.approx([1.0, 0.0, 3 / (2**0.5 * 5**0.5), 1.0])
+    with pytest.raises(ValueError, match="3 x 10 ms"):
+        drum.window_strict_cosine(bins, onsets[:, :25], 10)
+
+
+def test_strict_weight_adds_the_windows_strict_cosine() -> None:
+    x, y = _random_windows(16)
+    base = drum.make_critic(CFG, "dense")(x, y)
+    with_strict = drum.make_critic(CFG, "dense", strict_weight=2.0)(x, y)
+    n, b, k = y.shape
+    u = torch.cat([commands_to_ms(y.reshape(n * b, k), CFG), torch.zeros(n * b, 50)], -1)
+    xs = x.repeat(n, 1)
+    trace = simulate(StickState(xs[:, 0] * CFG.phi_max, xs[:, 1] * CFG.command_scale,
+                                torch.zeros(n * b, 0)), u, CFG)
+    strict = drum.window_strict_cosine(xs[:, 2:27], (trace.loudness > 0).float(), CFG.bin_ms)
+    assert (with_strict - base).flatten().tolist() == pytest.approx((2.0 * strict).tolist(), abs=1e-5)
+    assert strict.min() < 1.0  # random commands miss somewhere: the term is not constant
+
+
 def _random_windows(b: int, seed: int = 0) -> tuple[torch.Tensor, torch.Tensor]:
     g = torch.Generator().manual_seed(seed)
     bins = (torch.rand(b, 30, generator=g) < 0.15).float()

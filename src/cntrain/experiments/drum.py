@@ -89,6 +89,9 @@ class DrumExperimentConfig(RunOptions):
     window (a preference for short strokes)."""
     height_free: float = 0.2
     """Height (rad) up to which height_penalty costs nothing."""
+    strict_weight: float = 0.0
+    """Beyond the paper: weight of the window's strict 10 ms cosine (the evaluation metric on the
+    window) added to the critic's score, so an onset just outside its bin ranks below one inside."""
     corners: bool = False
     """Beyond the paper: the critic scores every window as the mean over the nominal plant and
     the slow and fast corners of a mismatch box (corner_spread, corner_delay_ms)."""
@@ -181,6 +184,7 @@ def validate(cfg: DrumExperimentConfig) -> None:
         (cfg.precision in ("float32", "bfloat16"), "--precision must be float32|bfloat16"),
         (cfg.validation in ("strict", "critic", "robust"), "--validation must be strict|critic|robust"),
         (cfg.height_penalty >= 0 and cfg.height_free >= 0, "--height-penalty and --height-free must be >= 0"),
+        (cfg.strict_weight >= 0, "--strict-weight must be >= 0"),
         (0 <= cfg.corner_spread < 1 and cfg.corner_delay_ms >= 0,
          "--corner-spread must be in [0, 1) and --corner-delay-ms >= 0"),
         (not (cfg.corners and (cfg.plant_spread or cfg.plant_max_delay_ms)),
@@ -296,7 +300,8 @@ def make_trainer(cfg: DrumExperimentConfig) -> CollaborativeTrainer:
                               continuation_ms=cfg.continuation_ms, wide_weight=cfg.wide_weight,
                               plant_spread=spread, rebound_penalty=cfg.rebound_penalty,
                               rebound_ms=cfg.rebound_ms, corners=box if cfg.corners else None,
-                              height_penalty=cfg.height_penalty, height_free=cfg.height_free)
+                              height_penalty=cfg.height_penalty, height_free=cfg.height_free,
+                              strict_weight=cfg.strict_weight)
 
     def network() -> nn.Module:
         return task.make_network(tcfg, cfg.hidden, cfg.network, cfg.kernel, cfg.precision, cfg.headroom)

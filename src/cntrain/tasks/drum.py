@@ -33,7 +33,7 @@ from .drum_plant import DrumConfig, PlantParams, StickState, commands_to_ms, sim
 
 __all__ = ["CriticKind", "Precision", "Policy", "Playback", "PlantSpread", "PlantCorners",
            "window_inputs", "train_cosine",
-           "make_critic", "rebounds", "strict_cosine", "onset_breakdown", "merge_breakdowns",
+           "make_critic", "window_strict_cosine", "rebounds", "strict_cosine", "onset_breakdown", "merge_breakdowns",
            "timing_error_ms", "play", "make_network"]
 
 CriticKind = Literal["plain", "wide", "soft", "dense"]
@@ -213,7 +213,7 @@ def make_critic(cfg: DrumConfig, kind: CriticKind = "dense", wide_sigma_ms: floa
                 wide_weight: float = 1.0, plant_spread: PlantSpread | None = None,
                 rebound_penalty: float = 0.0, rebound_ms: int = 20,
                 corners: PlantCorners | None = None, height_penalty: float = 0.0,
-                height_free: float = 0.2) -> Callable[[Tensor, Tensor], Tensor]:
+                height_free: float = 0.2, strict_weight: float = 0.0) -> Callable[[Tensor, Tensor], Tensor]:
     """Training critic ``critic(x: [B, 32], y: [N, B, 40]) -> [N, B]`` (higher is better).
 
     Each of the N * B command windows is played on the nominal plant from the state in x;
@@ -240,6 +240,10 @@ def make_critic(cfg: DrumConfig, kind: CriticKind = "dense", wide_sigma_ms: floa
     above ``height_free`` over the played window: a preference for short strokes, whose timing
     depends less on the plant (a stroke's travel time is what a slower or weaker motor
     stretches; from 0.2 rad a full-speed stroke takes 18 ms on the nominal plant).
+    Beyond the paper, ``strict_weight`` adds that multiple of the window's *strict* cosine
+    (:func:`window_strict_cosine`: the evaluation metric's 10 ms bins on this window), so an
+    onset 1 ms outside its bin ranks below one just inside, which the smoothed terms barely
+    tell apart.
 
     The window's end state matters for the next one, so the plant runs ``continuation_ms``
     further with ``u = 0`` and the score covers that stretch too (against the look-ahead
@@ -271,6 +275,8 @@ def make_critic(cfg: DrumConfig, kind: CriticKind = "dense", wide_sigma_ms: floa
             score = score - rebound_penalty * rebounds(onsets, rebound_ms)
         if height_penalty:
             score = score - height_penalty * (phi - height_free).clamp_min(0).mean(-1)
+        if strict_weight:
+            score = score + strict_weight * window_strict_cosine(bins, onsets, cfg.bin_ms)
         return score
 
     def critic(x: Tensor, y: Tensor) -> Tensor:
@@ -295,6 +301,16 @@ def make_critic(cfg: DrumConfig, kind: CriticKind = "dense", wide_sigma_ms: floa
 
     critic.__qualname__ = f"drum_critic[{kind}]"
     return critic
+
+
+def window_strict_cosine(bins: Tensor, onsets: Tensor, bin_ms: int) -> Tensor:
+    """The evaluation metric on windows: ``onsets: [R, T]`` (0/1 per ms, ``T = bins * bin_ms``)
+    counted into ``bin_ms`` bins, cosine against ``bins: [R, T / bin_ms]`` (0/1) -> ``[R]``;
+    1 when both are empty, 0 when exactly one is (as :func:`strict_cosine`)."""
+    r, t = onsets.shape
+    if t != bins.shape[-1] * bin_ms:
+        raise ValueError(f"onsets cover {t} ms, the bins {bins.shape[-1]} x {bin_ms} ms")
+    return _cos(bins.to(onsets.dtype), onsets.view(r, -1, bin_ms).sum(-1))
 
 
 def rebounds(onsets: Tensor, within_ms: int) -> Tensor:
