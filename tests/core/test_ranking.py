@@ -61,6 +61,17 @@ def test_hand_computed_squared_distance() -> None:
         cnt_losses(y, s, "huber")  # type: ignore[arg-type]
 
 
+def test_targets_from_the_scored_outputs() -> None:
+    y = torch.tensor([[[0.0, 0.0]], [[1.0, 2.0]], [[3.0, 3.0]]])  # the networks' own outputs
+    scored = y + torch.tensor([[[0.5, 0.0]], [[0.0, -1.0]], [[1.0, 1.0]]])  # what the critic saw
+    s = torch.tensor([[0.5], [0.9], [0.1]])  # net1 > net0 > net2
+    # net0 -> scored best (1, 1): (1 + 1) / 2; net2 -> 2 * (1, 1) - (4, 4) = (-2, -2): (5 + 5) / 2
+    assert cnt_losses(y, s, scored=scored).tolist() == pytest.approx([1.0, 0.0, 5.0])
+    assert cnt_losses(y, s, scored=y).tolist() == cnt_losses(y, s).tolist()
+    with pytest.raises(ValueError, match="scored must have the shape"):
+        cnt_losses(y, s, scored=scored[:, :, :1])
+
+
 def test_hand_computed_n4_chain() -> None:
     y = torch.tensor([[[4.0]], [[3.0]], [[2.0]], [[1.0]]])
     s = torch.tensor([[4.0], [3.0], [2.0], [1.0]])

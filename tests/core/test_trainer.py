@@ -99,6 +99,31 @@ def test_distance_is_a_setting_checked_on_restore(tmp_path: Path) -> None:
         make(distance="huber")  # type: ignore[arg-type]
 
 
+def test_explore_sigma_scores_perturbed_outputs_and_still_learns(tmp_path: Path) -> None:
+    seen: dict[str, torch.Tensor] = {}
+
+    def spy(name: str):  # records the outputs the critic is given on the first step
+        def scored(x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
+            seen.setdefault(name, y.detach().clone())
+            return critic(x, y)
+        return scored
+
+    fit = dict(val_inputs=X_VAL, eval_every=10, patience=None)
+    make(critic=spy("plain")).fit(sampler, max_steps=1, **fit)
+    noisy = make(critic=spy("noisy"), explore_sigma=0.05)
+    noisy.fit(sampler, max_steps=1, **fit)
+    noise = seen["noisy"] - seen["plain"]  # same init, same first batch: the difference is the noise
+    assert noise.shape == (3, 64, 1) and 0.04 < noise.std().item() < 0.06
+    result = make(explore_sigma=0.05).fit(sampler, max_steps=1500, val_inputs=X_VAL, eval_every=250,
+                                          patience=None)
+    assert all(mae(net) < 0.1 for net in result.networks)
+    noisy.save(tmp_path / "noisy.pt")
+    with pytest.raises(ValueError, match="explore_sigma"):
+        make().restore(tmp_path / "noisy.pt")
+    with pytest.raises(ValueError, match="explore_sigma"):
+        make(explore_sigma=-1.0)
+
+
 def test_val_score_replaces_the_critic_on_val_inputs() -> None:
     seen: list[int] = []
 

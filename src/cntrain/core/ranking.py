@@ -95,16 +95,21 @@ def cnt_targets(y: Tensor, scores: Tensor) -> tuple[Tensor, Tensor]:
     return targets, active
 
 
-def cnt_losses(y: Tensor, scores: Tensor, distance: Distance = "l1") -> Tensor:
+def cnt_losses(y: Tensor, scores: Tensor, distance: Distance = "l1", scored: Tensor | None = None) -> Tensor:
     """Per-network CNT losses (Eq. 1-3): ``y: [N, B, D]``, ``scores: [N, B] -> [N]``.
 
     ``loss[n] = mean_b( active[n, b] * mean_d |y[n, b, d] - target[n, b, d]| )`` (Eq. 1);
     ``distance="l2"`` squares the difference instead (beyond the paper).
+    ``scored: [N, B, D]`` (beyond the paper): the outputs the critic actually scored when
+    they differ from ``y`` (e.g. ``y`` plus exploration noise); the targets of Eq. 2-3 are
+    then built from them, and ``y`` is pulled toward those.  Default: ``y`` itself.
     Differentiable w.r.t. ``y`` only; ``loss[n]`` depends on ``y[n]`` alone.
     """
     if distance not in ("l1", "l2"):
         raise ValueError(f"distance must be 'l1' (paper, Eq. 1) or 'l2', got {distance!r}")
-    targets, active = cnt_targets(y, scores)
+    if scored is not None and scored.shape != y.shape:
+        raise ValueError(f"scored must have the shape of y {tuple(y.shape)}, got {tuple(scored.shape)}")
+    targets, active = cnt_targets(y if scored is None else scored, scores)
     diff = y - targets
     per_sample = (diff.abs() if distance == "l1" else diff.square()).mean(dim=-1)  # [N, B]
     return (per_sample * active).mean(dim=1)

@@ -87,6 +87,10 @@ class CollaborativeTrainer:
         val_score: ``val_score(networks) -> [N]`` scores the networks themselves (e.g.
             closed-loop play) at every evaluation, instead of the mean critic score on
             ``val_inputs``; it decides each network's kept parameters and the curves.
+        explore_sigma: beyond the paper, 0 = off (the paper): the critic scores every
+            output plus Gaussian noise of this standard deviation (output units; seeded by
+            ``seed``), and Eq. 2-3 build their targets from those scored outputs, so the
+            ranking still compares distinct outputs once the networks agree.
     """
 
     def __init__(
@@ -99,6 +103,7 @@ class CollaborativeTrainer:
         device: str | torch.device = "cpu", task: dict[str, Any] | None = None,
         distance: Distance = "l1",
         val_score: Callable[[list[nn.Module]], Sequence[float]] | None = None,
+        explore_sigma: float = 0.0,
     ) -> None:
         if not isinstance(n_networks, int) or n_networks < 2:
             raise ValueError(f"n_networks must be an integer >= 2 (paper: 3), got {n_networks!r}")
@@ -120,13 +125,15 @@ class CollaborativeTrainer:
             raise ValueError(f"selection must be random|best|ensemble, got {selection!r}")
         if distance not in ("l1", "l2"):
             raise ValueError(f"distance must be 'l1' (paper, Eq. 1) or 'l2', got {distance!r}")
+        if not (explore_sigma >= 0 and math.isfinite(explore_sigma)):
+            raise ValueError(f"explore_sigma must be a number >= 0 (0: off), got {explore_sigma!r}")
         if not callable(critic):
             raise ValueError("critic must be callable: critic(x [B, in], y [N, B, out]) -> [N, B]")
         self.critic, self.n, self.lr, self.batch_size, self.seed = critic, n_networks, lr, batch_size, seed
         self.lr_schedule, self.lr_final, self.warmup = lr_schedule, lr_final, warmup_steps
         self.schedule_steps = schedule_steps
         self.nonfinite, self.selection, self.collapse_fraction = nonfinite, selection, collapse_fraction
-        self.distance, self.val_score = distance, val_score
+        self.distance, self.val_score, self.explore_sigma = distance, val_score, explore_sigma
         self.log_dir, self.quiet, self.device = log_dir, quiet, torch.device(device)
         self.task = task
         with torch.random.fork_rng(devices=[]):
@@ -173,9 +180,14 @@ class CollaborativeTrainer:
         for group in self.opt.param_groups:
             group["lr"] = lr
         y = self.ensemble(x)  # [N, B, out]
-        scores, n_bad = call_critic(self.critic, x, y, self.nonfinite)  # [N, B]
+        scored = None
+        if self.explore_sigma:  # [N, B, out]: what the critic scores and the targets come from
+            noise = torch.randn(y.shape, generator=self.gen, dtype=y.dtype).to(y.device)
+            scored = y.detach() + self.explore_sigma * noise
+        scores, n_bad = call_critic(self.critic, x, y if scored is None else scored, self.nonfinite)  # [N, B]
         st.nonfinite_count += n_bad
-        losses = cnt_losses(y.flatten(2), scores, self.distance)  # [N]
+        losses = cnt_losses(y.flatten(2), scores, self.distance,
+                            None if scored is None else scored.flatten(2))  # [N]
         self.opt.zero_grad(set_to_none=True)
         losses.sum().backward()
         self.opt.step()
@@ -347,7 +359,7 @@ class CollaborativeTrainer:
                 "lr_final": self.lr_final, "warmup_steps": self.warmup,
                 "schedule_steps": self.schedule_steps, "nonfinite": self.nonfinite,
                 "selection": self.selection, "collapse_fraction": self.collapse_fraction,
-                "distance": self.distance}
+                "distance": self.distance, "explore_sigma": self.explore_sigma}
 
     def save(self, path: str | Path) -> None:
         """Write the whole training state atomically (resumable with :meth:`restore`)."""
@@ -384,7 +396,8 @@ class CollaborativeTrainer:
         have been built with the same model factory and settings; ``fit`` then
         continues exactly where the saved run stopped."""
         ck = read_checkpoint(path)
-        mine, theirs = self.config(), {"distance": "l1", **ck["config"]}  # older checkpoints: Eq. 1
+        # older checkpoints: Eq. 1, no exploration noise
+        mine, theirs = self.config(), {"distance": "l1", "explore_sigma": 0.0, **ck["config"]}
         diff = {k: (theirs.get(k), v) for k, v in mine.items() if theirs.get(k) != v}
         if diff:
             raise ValueError(f"checkpoint {str(path)!r} was made with other settings "

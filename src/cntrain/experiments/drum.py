@@ -92,6 +92,9 @@ class DrumExperimentConfig(RunOptions):
     strict_weight: float = 0.0
     """Beyond the paper: weight of the window's strict 10 ms cosine (the evaluation metric on the
     window) added to the critic's score, so an onset just outside its bin ranks below one inside."""
+    explore_sigma: float = 0.0
+    """Beyond the paper: the critic scores every command plus Gaussian noise of this std (rad/s)
+    and Eq. 2-3 pull toward those scored commands (0: off, the paper)."""
     corners: bool = False
     """Beyond the paper: the critic scores every window as the mean over the nominal plant and
     the slow and fast corners of a mismatch box (corner_spread, corner_delay_ms)."""
@@ -185,6 +188,7 @@ def validate(cfg: DrumExperimentConfig) -> None:
         (cfg.validation in ("strict", "critic", "robust"), "--validation must be strict|critic|robust"),
         (cfg.height_penalty >= 0 and cfg.height_free >= 0, "--height-penalty and --height-free must be >= 0"),
         (cfg.strict_weight >= 0, "--strict-weight must be >= 0"),
+        (cfg.explore_sigma >= 0, "--explore-sigma must be >= 0 (0: off)"),
         (0 <= cfg.corner_spread < 1 and cfg.corner_delay_ms >= 0,
          "--corner-spread must be in [0, 1) and --corner-delay-ms >= 0"),
         (not (cfg.corners and (cfg.plant_spread or cfg.plant_max_delay_ms)),
@@ -317,7 +321,7 @@ def make_trainer(cfg: DrumExperimentConfig) -> CollaborativeTrainer:
                                 batch_size=cfg.batch_size, seed=cfg.seed,
                                 backend="loop" if cfg.network == "conv" else "auto", lr_schedule="cosine",
                                 lr_final=cfg.lr_final, schedule_steps=cfg.max_steps, quiet=cfg.quiet,
-                                log_dir=cfg.out / "tb", val_score=val_score)
+                                log_dir=cfg.out / "tb", val_score=val_score, explore_sigma=cfg.explore_sigma)
 
 
 def held_out_rhythms(cfg: DrumExperimentConfig) -> list[material.Rhythm]:
