@@ -72,6 +72,7 @@ def test_same_seed_same_rows(tmp_path: Path) -> None:
         ({"terminal_weight": 0.0}, "terminal-weight"),
         ({"init_from": Path("no/such/cnt.pt")}, "init-from"),
         ({"restarts": 0}, "restarts"),
+        ({"explore_sigma": -0.1}, "explore-sigma"),
     ],
 )
 def test_bad_config_fails_before_any_work(tmp_path: Path, override: dict[str, object], message: str) -> None:

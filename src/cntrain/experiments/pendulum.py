@@ -121,6 +121,9 @@ class PendulumConfig:
     """Network kept for inference ("chosen"): best on validation, random (paper) or ensemble average."""
     n_val: int = 2000
     """Held-out validation states."""
+    explore_sigma: float = 0.0
+    """Beyond the paper: CNT's critic scores every planned torque plus Gaussian noise of this std
+    (N m; the dynamics clip to [-2, 2]) and Eq. 2-3 pull toward those scored plans (0: off)."""
     rank_on: Literal["torques", "raw"] = "torques"
     """Where Eq. 1-3 act: torques (2 tanh inside the network) or raw pre-tanh outputs (ablation;
     the critic and the evaluation apply 2 tanh, checkpoints hold the raw networks)."""
@@ -224,6 +227,7 @@ def validate(cfg: PendulumConfig) -> None:
         (cfg.terminal_policy is None or cfg.terminal_policy.is_file(),
          f"--terminal-policy {cfg.terminal_policy}: no such file (a policy.pt of an earlier pendulum run)"),
         (cfg.rank_on in ("torques", "raw"), "--rank-on must be torques or raw"),
+        (cfg.explore_sigma >= 0, "--explore-sigma must be >= 0 (0: off)"),
         (cfg.select_by in ("episodes", "critic"), "--select-by must be episodes or critic"),
         (cfg.n_val_episodes >= 1, "--n-val-episodes must be >= 1"),
         (cfg.schedule_steps is None or cfg.schedule_steps >= 1, "--schedule-steps must be >= 1"),
@@ -310,6 +314,7 @@ def _train(cfg: PendulumConfig, out: Path, dp: DPController | None) -> dict[str,
                 lr_schedule=cfg.lr_schedule,
                 lr_final=cfg.lr_final,
                 schedule_steps=cnt_schedule_steps(cfg),
+                explore_sigma=cfg.explore_sigma,
             )
             if cfg.init_from is not None:
                 trainer.init_from(cfg.init_from)

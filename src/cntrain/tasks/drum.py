@@ -32,8 +32,8 @@ from ..nets import Affine, mlp
 from .drum_plant import DrumConfig, PlantParams, StickState, commands_to_ms, simulate
 
 __all__ = ["CriticKind", "Precision", "Policy", "Playback", "PlantSpread", "PlantCorners",
-           "window_inputs", "train_cosine",
-           "make_critic", "window_strict_cosine", "rebounds", "strict_cosine", "onset_breakdown", "merge_breakdowns",
+           "window_inputs", "train_cosine", "make_critic", "window_strict_cosine", "rebounds",
+           "strict_cosine", "onset_breakdown", "merge_breakdowns",
            "timing_error_ms", "play", "make_network"]
 
 CriticKind = Literal["plain", "wide", "soft", "dense"]
