@@ -67,11 +67,11 @@ def _params(t: cntrain.CollaborativeTrainer) -> dict[str, torch.Tensor]:
     return {k: v.detach().clone() for k, v in t.ensemble.params().items()}
 
 
-@pytest.mark.parametrize("data", ["sampler", "dataset"])
-def test_resume_is_bit_identical(tmp_path: Path, data: str) -> None:
+@pytest.mark.parametrize(("data", "explore_sigma"), [("sampler", 0.0), ("dataset", 0.0), ("dataset", 0.05)])
+def test_resume_is_bit_identical(tmp_path: Path, data: str, explore_sigma: float) -> None:
     """2000 steps straight == 1000 steps, save, new trainer, restore, 1000 more."""
     inputs = sampler if data == "sampler" else torch.rand(1000, 1) * 2 - 1
-    kw = dict(lr_schedule="cosine", lr_final=1e-4, schedule_steps=2000)
+    kw = dict(lr_schedule="cosine", lr_final=1e-4, schedule_steps=2000, explore_sigma=explore_sigma)
     fit = dict(val_inputs=X_VAL, eval_every=250, patience=None)
     straight = make(**kw)
     done = straight.fit(inputs, max_steps=2000, **fit)
