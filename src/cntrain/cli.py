@@ -161,10 +161,13 @@ def _bench_pendulum(args: list[str]) -> int:
     p.add_argument("--seconds", type=float, default=3.0, help="seconds per throughput measurement")
     p.add_argument("--seeds", type=int, nargs="+", default=[0],
                    help="training seeds for CNT and DDPG (several: the times are their lower median)")
+    p.add_argument("--explore-sigma", type=float, default=0.0,
+                   help="CNT's exploration noise in N m (beyond the paper; 0: off)")
     ns = p.parse_args(args)
     if ns.seconds <= 0:
         raise ValueError("--seconds must be > 0")
-    print(json.dumps(bench_pendulum(ns.target, ns.eval_seed, ns.seconds, seeds=tuple(ns.seeds)), indent=2))
+    print(json.dumps(bench_pendulum(ns.target, ns.eval_seed, ns.seconds, seeds=tuple(ns.seeds),
+                                    explore_sigma=ns.explore_sigma), indent=2))
     return 0
 
 
