@@ -21,3 +21,15 @@ def test_out_of_reach_target_is_reported_not_raised() -> None:
     res = jacobian_ik(CHAIN, x, retries=2, max_iterations=30)
     assert not bool(res.converged[0]) and float(res.error[0]) > 1.5
     assert bool(torch.isfinite(res.q).all())
+
+
+def test_three_joint_chain_with_singular_configurations_solves() -> None:
+    # A 3-joint chain has a rank-deficient J J^T; with the library's 1e-9 damping the float32
+    # solve raised "input matrix is singular" on these targets.
+    from cntrain.tasks.kinematics import KinematicChain
+    from tests.tasks.test_kinematics import TWO_LINK
+
+    chain = KinematicChain(TWO_LINK, "tip")
+    q = chain.sample(200, torch.Generator().manual_seed(1), torch.float64)
+    res = jacobian_ik(chain, chain.fk(q), retries=2, max_iterations=30)
+    assert res.success_rate > 0.95 and bool(torch.isfinite(res.q).all())

@@ -6,6 +6,12 @@ configurations uniform within the joint limits (seeded).  A start stops once it 
 within ``tolerance`` of the target (1 mm); the solution kept per target is a
 converged start if any, else the start that ended closest.  Orientation is ignored:
 its weight in the least-squares step is 0 and its tolerance is above pi.
+
+The damping term lambda^2 is ``DAMPING`` (1e-6) instead of the library's default 1e-9: in
+float32, 1e-9 added to J J^T entries of order 0.1-1 is lost to rounding, so at a singular
+configuration (e.g. a 3-joint chain, or a joint at its limit) the solve failed with "input
+matrix is singular"; 1e-6 is above float32's resolution there and still far below the squared
+singular values that matter (Sawyer: 100% of 10,000 targets to 1 mm either way).
 """
 
 from __future__ import annotations
@@ -19,6 +25,8 @@ from torch import Tensor
 from ..tasks.kinematics import KinematicChain
 
 __all__ = ["JacobianResult", "jacobian_ik"]
+
+DAMPING = 1e-6  # lambda^2 of the damped least-squares step (see the module docstring)
 
 
 @dataclass
@@ -51,6 +59,7 @@ def jacobian_ik(chain: KinematicChain, targets: Tensor, retries: int = 8, max_it
     starts = torch.cat([chain.neutral.to(dtype).unsqueeze(0), chain.sample(retries - 1, gen, dtype)])
     solver = pk.PseudoInverseIK(serial, pos_tolerance=tolerance, rot_tolerance=4.0, retry_configs=starts,
                                 joint_limits=limits, max_iterations=max_iterations, orientation_weight=0.0,
+                                regularlization=DAMPING,
                                 early_stopping_any_converged=True, early_stopping_no_improvement=None)
     qs = []
     t0 = time.perf_counter()
