@@ -2,7 +2,8 @@ import torch
 
 from cntrain.baselines.jacobian_ik import jacobian_ik
 from cntrain.tasks.ik import target_sampler
-from cntrain.tasks.kinematics import sawyer
+from cntrain.tasks.kinematics import KinematicChain, sawyer
+from tests.tasks.test_kinematics import TWO_LINK
 
 CHAIN = sawyer()
 
@@ -26,9 +27,6 @@ def test_out_of_reach_target_is_reported_not_raised() -> None:
 def test_three_joint_chain_with_singular_configurations_solves() -> None:
     # A 3-joint chain has a rank-deficient J J^T; with the library's 1e-9 damping the float32
     # solve raised "input matrix is singular" on these targets.
-    from cntrain.tasks.kinematics import KinematicChain
-    from tests.tasks.test_kinematics import TWO_LINK
-
     chain = KinematicChain(TWO_LINK, "tip")
     q = chain.sample(200, torch.Generator().manual_seed(1), torch.float64)
     res = jacobian_ik(chain, chain.fk(q), retries=2, max_iterations=30)

@@ -7,15 +7,14 @@ seed 2019, 4 starts, 50 iterations, converged at 1 mm.
 
 import torch
 
-from cntrain.baselines import jacobian_ik as jik
+from cntrain.baselines.jacobian_ik import jacobian_ik
 from cntrain.tasks.ik import target_sampler
 from cntrain.tasks.kinematics import sawyer
 
 chain = sawyer()
 x = target_sampler(chain)(10000, torch.Generator().manual_seed(2019))
 for damping in (1e-9, 1e-6):
-    jik.DAMPING = damping
-    r = jik.jacobian_ik(chain, x, retries=4, max_iterations=50)
+    r = jacobian_ik(chain, x, retries=4, max_iterations=50, damping=damping)
     err_um = float(r.error.mean()) * 1e6
     print(f"damping {damping:g}: solved {r.success_rate:.4f}, mean error {err_um:.2f} um, "
           f"{r.seconds_per_solution * 1e3:.2f} ms per solution")

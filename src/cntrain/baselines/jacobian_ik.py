@@ -7,11 +7,11 @@ within ``tolerance`` of the target (1 mm); the solution kept per target is a
 converged start if any, else the start that ended closest.  Orientation is ignored:
 its weight in the least-squares step is 0 and its tolerance is above pi.
 
-The damping term lambda^2 is ``DAMPING`` (1e-6) instead of the library's default 1e-9: in
-float32, 1e-9 added to J J^T entries of order 0.1-1 is lost to rounding, so at a singular
-configuration (e.g. a 3-joint chain, or a joint at its limit) the solve failed with "input
-matrix is singular"; 1e-6 is above float32's resolution there and still far below the squared
-singular values that matter (Sawyer: 100% of 10,000 targets to 1 mm either way).
+The damping term lambda^2 defaults to ``DAMPING`` (1e-6) instead of the library's 1e-9: in
+float32, 1e-9 added to the entries of J J^T is lost to rounding, so at a singular configuration
+(a 3-joint test chain) the solve failed with "input matrix is singular".  On the Sawyer both
+values solve 100% of the quick run's 10,000 targets to 1 mm
+(``docs/results/ik-quick/jacobian_damping.py``).
 """
 
 from __future__ import annotations
@@ -46,8 +46,10 @@ class JacobianResult:
 
 
 def jacobian_ik(chain: KinematicChain, targets: Tensor, retries: int = 8, max_iterations: int = 100,
-                tolerance: float = 1e-3, seed: int = 0, chunk: int = 2500) -> JacobianResult:
-    """Solve ``targets: [M, 3]`` (metres) position-only; chunks of ``chunk`` targets per solve."""
+                tolerance: float = 1e-3, seed: int = 0, chunk: int = 2500,
+                damping: float = DAMPING) -> JacobianResult:
+    """Solve ``targets: [M, 3]`` (metres) position-only; chunks of ``chunk`` targets per solve;
+    ``damping`` is lambda^2 of the damped least-squares step."""
     import pytorch_kinematics as pk
 
     if retries < 1 or max_iterations < 1 or not tolerance > 0:
@@ -59,7 +61,7 @@ def jacobian_ik(chain: KinematicChain, targets: Tensor, retries: int = 8, max_it
     starts = torch.cat([chain.neutral.to(dtype).unsqueeze(0), chain.sample(retries - 1, gen, dtype)])
     solver = pk.PseudoInverseIK(serial, pos_tolerance=tolerance, rot_tolerance=4.0, retry_configs=starts,
                                 joint_limits=limits, max_iterations=max_iterations, orientation_weight=0.0,
-                                regularlization=DAMPING,
+                                regularlization=damping,
                                 early_stopping_any_converged=True, early_stopping_no_improvement=None)
     qs = []
     t0 = time.perf_counter()
