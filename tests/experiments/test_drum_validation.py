@@ -3,7 +3,9 @@
 import json
 from pathlib import Path
 
+import numpy as np
 import pytest
+import torch
 
 from cntrain.experiments import drum as exp
 
@@ -15,13 +17,14 @@ def _tiny(tmp_path: Path, **kw: object) -> exp.DrumExperimentConfig:
     return exp.config_for("quick", **{**base, **kw})
 
 
-@pytest.mark.parametrize("validation", ["strict", "critic", "robust"])
+@pytest.mark.parametrize("validation", ["strict", "critic", "robust", "worst", "floor"])
 def test_validation_curves(tmp_path: Path, validation: str) -> None:
     results = exp.run(_tiny(tmp_path, validation=validation))
     curve = results["curves"]["theta1"][1]
     assert len(curve) == 2  # steps 4 and 8
     if validation != "critic":  # cosines of the networks playing 2 validation rhythms
-        assert all(0.0 <= v <= 1.0 for v in curve)
+        low = -1.0 if validation == "floor" else 0.0  # a cosine less a shortfall of at most 0.95
+        assert all(low <= v <= 1.0 for v in curve)
     doc = json.loads((tmp_path / "run" / "results.json").read_text())
     assert doc["config"]["validation"] == validation
 
@@ -53,3 +56,44 @@ def test_robust_validation_is_the_mean_over_the_nominal_and_corner_plants(tmp_pa
 def test_bad_validation_choice(tmp_path: Path) -> None:
     with pytest.raises(ValueError, match="validation"):
         exp.run(_tiny(tmp_path, validation="nope"))
+
+
+def test_plant_score_rules_on_hand_computed_values() -> None:
+    per_plant = np.array([[0.99, 0.80, 0.97],   # accurate, fragile on the slow corner
+                          [0.95, 0.96, 0.98]])  # less accurate, robust
+    assert exp.combine_plant_scores(per_plant, "strict") == pytest.approx([0.99, 0.95])
+    assert exp.combine_plant_scores(per_plant, "robust") == pytest.approx([2.76 / 3, 2.89 / 3])
+    assert exp.combine_plant_scores(per_plant, "worst") == pytest.approx([0.80, 0.95])
+    # floor 0.95: the first loses its corner's shortfall 0.15, the second none
+    assert exp.combine_plant_scores(per_plant, "floor", 0.95) == pytest.approx([0.84, 0.95])
+    assert exp.combine_plant_scores(per_plant, "floor", 0.80) == pytest.approx([0.99, 0.95])
+    with pytest.raises(ValueError, match="corners"):
+        exp.combine_plant_scores(per_plant[:, :1], "floor")
+
+
+def test_validation_history_records_every_validation_and_its_parameters(tmp_path: Path) -> None:
+    cfg = _tiny(tmp_path, validation="floor", robust_floor=0.9, validation_history=True, selection="best")
+    results = exp.run(cfg)
+    doc = torch.load(tmp_path / "run" / "checkpoints" / "validation_history.pt", weights_only=False)
+    scores = np.array(doc["scores"])
+    assert scores.shape == (2, 3, 3)  # validations at steps 4 and 8, networks, plants
+    curve = np.array([results["curves"][f"theta{i + 1}"][1] for i in range(3)]).T  # [validations, networks]
+    assert curve == pytest.approx(np.stack([exp.combine_plant_scores(s, "floor", 0.9) for s in scores]))
+    # a recorded network replays to its recorded nominal cosine
+    rhythms = (exp.material.random_rhythms(1, cfg.task, seed=2000)[0]
+               + exp.material.metric_patterns(1, cfg.task, 2001))
+    net = exp.task.make_network(cfg.task, (8,), "conv", cfg.kernel, cfg.precision, cfg.headroom)
+    net.load_state_dict(doc["params"][1][2])
+    assert exp.strict_val_score(rhythms, cfg.task)([net]) == pytest.approx([scores[1, 2, 0]])
+    kept = curve.max(axis=0)
+    assert results["chosen"] == f"theta{int(np.argmax(kept)) + 1}"  # --selection best
+
+
+def test_validation_history_needs_a_cosine_rule_and_a_fresh_run(tmp_path: Path) -> None:
+    with pytest.raises(ValueError, match="validation-history"):
+        exp.run(_tiny(tmp_path, validation="critic", validation_history=True))
+    with pytest.raises(ValueError, match="resume"):
+        exp.run(_tiny(tmp_path, validation_history=True, resume=True))
+    with pytest.raises(ValueError, match="robust-floor"):
+        exp.run(_tiny(tmp_path, validation="floor", robust_floor=1.5))
+    assert not (tmp_path / "run").exists()  # refused before any output

@@ -17,7 +17,7 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any, Literal, get_args
 
 import numpy as np
 import torch
@@ -25,7 +25,7 @@ from torch import nn
 
 from .. import __version__
 from ..baselines.stroke import StrokeController
-from ..core.checkpoint import atomic_write_text
+from ..core.checkpoint import atomic_save, atomic_write_text
 from ..core.trainer import CollaborativeTrainer
 from ..tasks import drum as task
 from ..tasks import drum_material as material
@@ -35,7 +35,11 @@ from ..tasks.drum_plant import DrumConfig, PlantParams
 from .common import RunOptions, output_folder, plot_curves, preset, require, training_checks, write_json
 from .drum_report import PAPER, plot_performance, table
 
-__all__ = ["DrumExperimentConfig", "PAPER", "config_for", "make_trainer", "run", "held_out_rhythms"]
+__all__ = ["DrumExperimentConfig", "PAPER", "ValidationHistory", "combine_plant_scores", "config_for",
+           "held_out_rhythms", "make_trainer", "run"]
+
+Validation = Literal["strict", "critic", "robust", "worst", "floor"]
+
 
 @dataclass
 class DrumExperimentConfig(RunOptions):
@@ -132,12 +136,23 @@ class DrumExperimentConfig(RunOptions):
     """Playable random rhythms for validation (their own seed)."""
     n_val_metric: int = 16
     """Metric patterns for validation (their own seed; strict and robust validation only)."""
-    validation: Literal["strict", "critic", "robust"] = "strict"
+    validation: Validation = "strict"
     """What picks each network's kept parameters (every eval_every steps): strict -- the
     paper's strict 10 ms cosine of the network playing the validation rhythms closed loop;
-    robust (beyond the paper) -- the same, averaged over the nominal plant and the two corner
-    plants (corner_spread, corner_delay_ms); critic -- the mean training-critic score on the
+    beyond the paper, the same cosine on the nominal plant and the two corner plants
+    (corner_spread, corner_delay_ms) combined by :func:`combine_plant_scores`: robust (their
+    mean), worst (their minimum) or floor (the nominal cosine less the worse corner's
+    shortfall below robust_floor); critic -- the mean training-critic score on the
     validation rhythms' windows (generated stick states), the trainer's default."""
+    robust_floor: float = 0.95
+    """--validation floor: corner cosine below which the nominal cosine is docked by the shortfall."""
+    selection: Literal["random", "best"] = "random"
+    """Network kept for inference: random (the paper: one of the N, seeded) or best (the highest
+    kept validation score; beyond the paper)."""
+    validation_history: bool = False
+    """Beyond the paper, for selection studies: every validation also scores the corners (for
+    any strict-type rule) and keeps its per-plant cosines and the networks' parameters, saved
+    to checkpoints/validation_history.pt (docs/results/drum-selection/)."""
     n_test_random: int = 16
     """Held-out playable random rhythms (fixed seed, apart from training)."""
     n_test_metric: int = 16
@@ -185,7 +200,14 @@ def validate(cfg: DrumExperimentConfig) -> None:
         (cfg.kernel >= 1 and cfg.kernel % 2 == 1, "--kernel must be an odd number of bins"),
         (cfg.headroom >= 1.0, "--headroom must be >= 1 (the outputs must reach the plant's limit)"),
         (cfg.precision in ("float32", "bfloat16"), "--precision must be float32|bfloat16"),
-        (cfg.validation in ("strict", "critic", "robust"), "--validation must be strict|critic|robust"),
+        (cfg.validation in get_args(Validation), f"--validation must be {'|'.join(get_args(Validation))}"),
+        (0 < cfg.robust_floor <= 1, "--robust-floor must be in (0, 1] (a cosine)"),
+        (cfg.selection in ("random", "best"), "--selection must be random|best"),
+        (not (cfg.validation_history and cfg.validation == "critic"),
+         "--validation-history records closed-loop cosines: use it with a strict-type --validation"),
+        (not (cfg.validation_history and cfg.resume),
+         "--validation-history keeps its record in memory: it cannot continue a run (--resume); "
+         "start again with --overwrite"),
         (cfg.height_penalty >= 0 and cfg.height_free >= 0, "--height-penalty and --height-free must be >= 0"),
         (cfg.strict_weight >= 0, "--strict-weight must be >= 0"),
         (cfg.explore_sigma >= 0, "--explore-sigma must be >= 0 (0: off)"),
@@ -227,20 +249,63 @@ def sim_cosines(policies: list[Any], rhythms: list[material.Rhythm], tcfg: DrumC
     return cos, played
 
 
+def combine_plant_scores(per_plant: np.ndarray, rule: Validation, floor: float = 0.95) -> np.ndarray:
+    """One validation score per network from ``per_plant: [networks, plants]``, the strict
+    cosines on the nominal plant (column 0) and, for every rule but strict, the corner plants
+    after it -> ``[networks]``.  strict: the nominal cosine (the paper's metric); robust: the
+    mean over the plants; worst: their minimum; floor: the nominal cosine less
+    ``max(0, floor - worst corner)``, i.e. the most accurate parameters whose corners stay
+    above ``floor`` (beyond the paper: README, *Drum strikes*, *Which parameters are kept*)."""
+    if per_plant.ndim != 2 or (rule != "strict" and per_plant.shape[1] < 2):
+        raise ValueError(f"per_plant must be [networks, plants] with corners for --validation {rule}, "
+                         f"got shape {tuple(per_plant.shape)}")
+    if rule == "strict":
+        return per_plant[:, 0]
+    if rule == "robust":
+        return np.asarray(per_plant.mean(axis=1))
+    if rule == "worst":
+        return np.asarray(per_plant.min(axis=1))
+    if rule == "floor":
+        return np.asarray(per_plant[:, 0] - np.maximum(0.0, floor - per_plant[:, 1:].min(axis=1)))
+    raise ValueError(f"no plant-score rule {rule!r}: strict|robust|worst|floor")
+
+
+@dataclass
+class ValidationHistory:
+    """Every validation of a run (``--validation-history``): ``scores[v]: [networks, plants]``
+    strict cosines (nominal, slow, fast) and ``params[v][i]``: network i's state dict then."""
+
+    scores: list[list[list[float]]] = field(default_factory=list)
+    params: list[list[dict[str, torch.Tensor]]] = field(default_factory=list)
+
+    def save(self, path: Path) -> None:
+        atomic_save({"kind": "cntrain-drum-validation-history", "scores": self.scores,
+                     "params": self.params}, path)
+
+
 def strict_val_score(rhythms: list[material.Rhythm], tcfg: DrumConfig,
-                     plants: list[PlantParams] | None = None) -> Callable[[list[nn.Module]], list[float]]:
-    """The trainer's ``val_score`` for ``--validation strict``: the mean strict cosine of
-    each network playing ``rhythms`` closed loop (:func:`sim_cosines`; the test's protocol on
-    validation rhythms) instead of the mean critic score on fixed windows.  Training itself
-    (batches, critic, Eq. 1-3) is unchanged; only which parameters are kept as each
-    network's best differs.  The dense critic's optimum is not the metric's: at the quick
-    budget a higher validation critic score often went with a lower strict cosine
-    (``docs/results/drum-quick-ablation/``).  With ``plants`` (``--validation robust``) the
-    score is the mean over those plants instead of the nominal plant alone."""
+                     plants: list[PlantParams] | None = None, rule: Validation = "robust",
+                     floor: float = 0.95, history: ValidationHistory | None = None,
+                     ) -> Callable[[list[nn.Module]], list[float]]:
+    """The trainer's ``val_score`` for the strict-type ``--validation`` rules: the strict
+    cosine of each network playing ``rhythms`` closed loop (:func:`sim_cosines`; the test's
+    protocol on validation rhythms) instead of the mean critic score on fixed windows.
+    Training itself (batches, critic, Eq. 1-3) is unchanged; only which parameters are kept
+    as each network's best differs.  The dense critic's optimum is not the metric's: at the
+    quick budget a higher validation critic score often went with a lower strict cosine
+    (``docs/results/drum-quick-ablation/``).  With ``plants`` (nominal first, then the
+    corners) the cosines on every plant are combined by ``rule``
+    (:func:`combine_plant_scores`); without, the score is the nominal plant's.  ``history``
+    records every call's per-plant cosines and the networks' parameters."""
     @torch.no_grad()
     def score(networks: list[nn.Module]) -> list[float]:
-        per_plant = [sim_cosines(networks, rhythms, tcfg, p)[0] for p in plants or [tcfg.plant]]
-        return [float(np.mean([np.mean(cos[i]) for cos in per_plant])) for i in range(len(networks))]
+        per_plant = np.array([[float(np.mean(c)) for c in sim_cosines(networks, rhythms, tcfg, p)[0]]
+                              for p in plants or [tcfg.plant]]).T  # [networks, plants]
+        if history is not None:
+            history.scores.append(per_plant.tolist())
+            history.params.append([{k: v.detach().clone() for k, v in n.state_dict().items()}
+                                   for n in networks])
+        return [float(v) for v in combine_plant_scores(per_plant, rule if plants else "strict", floor)]
     return score
 
 
@@ -293,9 +358,10 @@ def evaluate(policies: list[Any], sim_set: list[material.Rhythm], performance: m
     return rows, played
 
 
-def make_trainer(cfg: DrumExperimentConfig) -> CollaborativeTrainer:
+def make_trainer(cfg: DrumExperimentConfig, history: ValidationHistory | None = None) -> CollaborativeTrainer:
     """The CNT trainer of a run (networks, critic, schedule and validation from ``cfg``),
-    before any training: :func:`run` trains it; a finished run's checkpoint restores into it."""
+    before any training: :func:`run` trains it; a finished run's checkpoint restores into it.
+    ``history`` (with ``cfg.validation_history``) records every validation."""
     tcfg = cfg.task
     spread = task.PlantSpread.unless_nominal(cfg.plant_spread, cfg.plant_max_delay_ms, cfg.plant_groups,
                                             cfg.plant_nominal_groups)
@@ -312,15 +378,17 @@ def make_trainer(cfg: DrumExperimentConfig) -> CollaborativeTrainer:
 
     # strict validation: the same rhythms as the critic's validation windows, plus metric patterns
     val_score = None
-    if cfg.validation in ("strict", "robust"):
+    if cfg.validation != "critic":
         rhythms = (material.random_rhythms(cfg.n_val_rhythms, tcfg, seed=2000 + cfg.seed)[0]
                    + material.metric_patterns(cfg.n_val_metric, tcfg, 2000 + cfg.seed + 1))
-        plants = box.with_nominal(tcfg.plant) if cfg.validation == "robust" else None
-        val_score = strict_val_score(rhythms, tcfg, plants)
+        corners = cfg.validation != "strict" or cfg.validation_history
+        plants = box.with_nominal(tcfg.plant) if corners else None
+        val_score = strict_val_score(rhythms, tcfg, plants, cfg.validation, cfg.robust_floor, history)
     return CollaborativeTrainer(network, critic, n_networks=cfg.n_networks, lr=cfg.lr,
                                 batch_size=cfg.batch_size, seed=cfg.seed,
                                 backend="loop" if cfg.network == "conv" else "auto", lr_schedule="cosine",
                                 lr_final=cfg.lr_final, schedule_steps=cfg.max_steps, quiet=cfg.quiet,
+                                selection=cfg.selection,
                                 log_dir=cfg.out / "tb", val_score=val_score, explore_sigma=cfg.explore_sigma)
 
 
@@ -343,7 +411,8 @@ def _run(cfg: DrumExperimentConfig, t0: float) -> dict[str, Any]:
     tcfg = cfg.task
     pool = material.training_windows(cfg.n_train_rhythms, tcfg, seed=1000 + cfg.seed)
     val = material.training_windows(cfg.n_val_rhythms, tcfg, seed=2000 + cfg.seed)
-    trainer = make_trainer(cfg)
+    history = ValidationHistory() if cfg.validation_history else None
+    trainer = make_trainer(cfg, history)
     ck = cfg.out / "checkpoints" / "cnt.pt"
     if cfg.resume and ck.exists():
         trainer.restore(ck)
@@ -364,6 +433,8 @@ def _run(cfg: DrumExperimentConfig, t0: float) -> dict[str, Any]:
             break
         pool = torch.cat([pool, replay_windows(trainer, cfg, stage)])
     t_train = time.perf_counter() - t0
+    if history is not None:
+        history.save(cfg.out / "checkpoints" / "validation_history.pt")
     sim_set = held_out_rhythms(cfg)
     if cfg.rhythm_file is not None:
         performance, source = material.read_rhythm_file(cfg.rhythm_file, tcfg), str(cfg.rhythm_file)
@@ -394,6 +465,8 @@ def _run(cfg: DrumExperimentConfig, t0: float) -> dict[str, Any]:
     }
     y_label = {"strict": "validation strict cosine (closed loop)",
                "robust": "validation strict cosine (closed loop, mean over nominal + corners)",
+               "worst": "validation strict cosine (closed loop, worst of nominal + corners)",
+               "floor": f"validation strict cosine (nominal, docked below a corner {cfg.robust_floor:g})",
                "critic": f"validation critic score ({cfg.critic})"}[cfg.validation]
     plot_curves(cfg.out / "curves.png", curves, "samples seen", y_label,
                 "Drum: CNT training")

@@ -48,12 +48,16 @@ def table(results: dict[str, Any]) -> str:
     perf = results["performance"]
     spread = PlantSpread.unless_nominal(cfg.plant_spread, cfg.plant_max_delay_ms, cfg.plant_groups,
                                      cfg.plant_nominal_groups)
+    pick = ("paper: one at random" if cfg.selection == "random"
+            else "beyond the paper: the best kept validation score")
     lines += [
         "",
         f"- budget `{results['budget']}`: {results['steps']} steps ({results['samples_seen']} windows), "
         f"stop: {results['stop_reason']}, training {results['train_wall_s']:.0f} s, total "
         f"{results['wall_s']:.0f} s; network `{cfg.network}` {list(cfg.hidden)}, batch {cfg.batch_size}, "
-        f"critic `{cfg.critic}`, validation `{cfg.validation}`, headroom {cfg.headroom:g}"
+        f"critic `{cfg.critic}`, validation `{cfg.validation}`"
+        + (f" (floor {cfg.robust_floor:g})" if cfg.validation == "floor" else "")
+        + f", headroom {cfg.headroom:g}"
         + (f", training plants randomised ({spread.describe()})" if spread else "")
         + (f", critic {PlantCorners(cfg.corner_spread, cfg.corner_delay_ms).describe()}"
            if cfg.corners else "")
@@ -61,7 +65,7 @@ def table(results: dict[str, Any]) -> str:
         + (f", height penalty {cfg.height_penalty:g} above {cfg.height_free:g} rad"
            if cfg.height_penalty else "")
         + "; "
-        f"inference network (paper: one at random): {results['chosen']}.",
+        f"inference network ({pick}): {results['chosen']}.",
         f"- sim: {results['sim_set']['random']} held-out playable random rhythms + "
         f"{results['sim_set']['metric']} metric patterns, {cfg.test_duration_ms / 1000:g} s each, nominal "
         "plant; mean per-rhythm cosine.",
