@@ -31,6 +31,9 @@ from cntrain.tasks import drum_real as real
 RULES: list[tuple[str, exp.Validation, float]] = [
     ("strict (default)", "strict", 0.95), ("robust (mean)", "robust", 0.95), ("worst", "worst", 0.95),
     ("floor 0.90", "floor", 0.90), ("floor 0.95", "floor", 0.95), ("floor 0.97", "floor", 0.97),
+    # added after the rows above were seen (the strict-kept networks below 0.90 on the stand-in
+    # are those whose slow corner validates near 0.4-0.5): not a held-out choice
+    ("floor 0.50 (post hoc)", "floor", 0.50), ("floor 0.70 (post hoc)", "floor", 0.70),
 ]
 
 
