@@ -82,11 +82,11 @@ def test_validation_history_records_every_validation_and_its_parameters(tmp_path
     # a recorded network replays to its recorded nominal cosine
     rhythms = (exp.material.random_rhythms(1, cfg.task, seed=2000)[0]
                + exp.material.metric_patterns(1, cfg.task, 2001))
-    net = exp.task.make_network(cfg.task, (8,), "conv", cfg.kernel, cfg.precision, cfg.headroom)
-    net.load_state_dict(doc["params"][1][2])
+    net = exp.policy_network(cfg, doc["params"][1][2])
     assert exp.strict_val_score(rhythms, cfg.task)([net]) == pytest.approx([scores[1, 2, 0]])
     kept = curve.max(axis=0)
-    assert results["chosen"] == f"theta{int(np.argmax(kept)) + 1}"  # --selection best
+    # --selection best: the first highest kept score (the paper's random pick for seed 0 is theta3)
+    assert results["chosen"] == f"theta{int(np.argmax(kept)) + 1}"
 
 
 def test_validation_history_needs_a_cosine_rule_and_a_fresh_run(tmp_path: Path) -> None:
@@ -97,3 +97,24 @@ def test_validation_history_needs_a_cosine_rule_and_a_fresh_run(tmp_path: Path) 
     with pytest.raises(ValueError, match="robust-floor"):
         exp.run(_tiny(tmp_path, validation="floor", robust_floor=1.5))
     assert not (tmp_path / "run").exists()  # refused before any output
+
+
+def test_history_records_the_per_plant_cosines_that_the_rule_combines(tmp_path: Path) -> None:
+    cfg = _tiny(tmp_path)
+    rhythms = exp.material.random_rhythms(1, cfg.task, seed=2000)[0]
+    plants = [cfg.task.plant, *exp.task.PlantCorners(0.2, 2).plants(cfg.task.plant)]
+    class Scripted(torch.nn.Module):  # the history keeps state dicts: the controller as a module
+        def __init__(self) -> None:
+            super().__init__()
+            self.controller = exp.StrokeController(cfg.task)
+
+        def forward(self, x: torch.Tensor) -> torch.Tensor:
+            return self.controller(x)  # type: ignore[no-any-return]
+
+    nets: list[torch.nn.Module] = [Scripted()]  # timed by the nominal model: its score differs per plant
+    per_plant = [exp.sim_cosines(nets, rhythms, cfg.task, p)[0][0][0] for p in plants]
+    assert per_plant[0] > 0.99 and min(per_plant[1:]) < 0.9  # so the floor docks something
+    history = exp.ValidationHistory()
+    score = exp.strict_val_score(rhythms, cfg.task, plants, "floor", 0.95, history)(nets)
+    assert len(history.scores) == 1 and history.scores[0][0] == pytest.approx(per_plant)
+    assert score == pytest.approx([per_plant[0] - (0.95 - min(per_plant[1:]))])

@@ -37,22 +37,17 @@ def main(runs: list[Path]) -> None:
         hist = torch.load(run / "checkpoints" / "validation_history.pt", weights_only=False)
         nominal = np.array(hist["scores"])[:, :, 0]  # [validations, networks]
 
-        def network(state: dict[str, torch.Tensor], cfg: exp.DrumExperimentConfig = cfg) -> torch.nn.Module:
-            net = exp.task.make_network(cfg.task, cfg.hidden, cfg.network, cfg.kernel, cfg.precision,
-                                        cfg.headroom)
-            net.load_state_dict(state)
-            return net.eval()
-
-        kept = [network(hist["params"][int(np.argmax(nominal[:, i]))][i]) for i in range(cfg.n_networks)]
+        kept = [exp.policy_network(cfg, hist["params"][int(np.argmax(nominal[:, i]))][i]).eval()
+                for i in range(cfg.n_networks)]
         policies: dict[str, torch.nn.Module] = {f"kept theta_{i + 1}": n for i, n in enumerate(kept)}
         policies["ensemble of kept"] = EnsembleAverage(kept).eval()
         for k in WINDOWS:
             avg = []
             for i in range(cfg.n_networks):
                 states = [hist["params"][v][i] for v in range(max(0, len(nominal) - k), len(nominal))]
-                avg.append(network({name: torch.stack([s[name] for s in states]).mean(0)
-                                    if states[0][name].is_floating_point() else states[-1][name]
-                                    for name in states[0]}))
+                mean = {name: torch.stack([s[name] for s in states]).mean(0)
+                        if states[0][name].is_floating_point() else states[-1][name] for name in states[0]}
+                avg.append(exp.policy_network(cfg, mean).eval())
                 policies[f"swa {k} theta_{i + 1}"] = avg[-1]
             policies[f"swa {k} ensemble"] = EnsembleAverage(avg).eval()
         names = list(policies)

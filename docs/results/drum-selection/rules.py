@@ -39,7 +39,6 @@ RULES: list[tuple[str, exp.Validation, float]] = [
 
 def load_config(run: Path) -> exp.DrumExperimentConfig:
     doc = json.loads((run / "config.json").read_text())
-    fields = {f.name: f for f in dataclasses.fields(exp.DrumExperimentConfig)}
     over: dict[str, Any] = {}
     for k, v in doc.items():
         if k in ("budget", "task", "out", "init_from", "rhythm_file"):
@@ -47,7 +46,6 @@ def load_config(run: Path) -> exp.DrumExperimentConfig:
         over[k] = tuple(v) if isinstance(v, list) else v
     cfg = exp.config_for(doc["budget"], out=run, **over)
     assert json.loads(json.dumps(dataclasses.asdict(cfg.task))) == doc["task"], "task constants differ"
-    assert set(over) <= set(fields)
     return cfg
 
 
@@ -69,12 +67,7 @@ def main(runs: list[Path]) -> None:
             combined = np.stack([exp.combine_plant_scores(s, rule, floor) for s in per_plant])
             picks[name] = keep(combined)
         unique = sorted({(v, i) for idx, _ in picks.values() for i, v in enumerate(idx)})
-        nets = []
-        for v, i in unique:
-            net = exp.task.make_network(cfg.task, cfg.hidden, cfg.network, cfg.kernel, cfg.precision,
-                                        cfg.headroom)
-            net.load_state_dict(hist["params"][v][i])
-            nets.append(net.eval())
+        nets = [exp.policy_network(cfg, hist["params"][v][i]).eval() for v, i in unique]
         performance = real.human_performance(cfg.task)
         rows, _ = exp.evaluate(nets, exp.held_out_rhythms(cfg), performance, cfg, latency)
         score = {u: r for u, r in zip(unique, rows, strict=True)}

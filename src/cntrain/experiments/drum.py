@@ -36,7 +36,7 @@ from .common import RunOptions, output_folder, plot_curves, preset, require, tra
 from .drum_report import PAPER, plot_performance, table
 
 __all__ = ["DrumExperimentConfig", "PAPER", "ValidationHistory", "combine_plant_scores", "config_for",
-           "held_out_rhythms", "make_trainer", "run"]
+           "held_out_rhythms", "make_trainer", "policy_network", "run"]
 
 Validation = Literal["strict", "critic", "robust", "worst", "floor"]
 
@@ -358,6 +358,16 @@ def evaluate(policies: list[Any], sim_set: list[material.Rhythm], performance: m
     return rows, played
 
 
+def policy_network(cfg: DrumExperimentConfig, state: dict[str, torch.Tensor] | None = None) -> nn.Module:
+    """A fresh policy of the run's architecture (``cfg.network``, ``hidden``, ``kernel``,
+    ``precision``, ``headroom``), loaded with ``state`` (e.g. one recorded by
+    ``--validation-history``) when given."""
+    net = task.make_network(cfg.task, cfg.hidden, cfg.network, cfg.kernel, cfg.precision, cfg.headroom)
+    if state is not None:
+        net.load_state_dict(state)
+    return net
+
+
 def make_trainer(cfg: DrumExperimentConfig, history: ValidationHistory | None = None) -> CollaborativeTrainer:
     """The CNT trainer of a run (networks, critic, schedule and validation from ``cfg``),
     before any training: :func:`run` trains it; a finished run's checkpoint restores into it.
@@ -373,9 +383,6 @@ def make_trainer(cfg: DrumExperimentConfig, history: ValidationHistory | None = 
                               height_penalty=cfg.height_penalty, height_free=cfg.height_free,
                               strict_weight=cfg.strict_weight)
 
-    def network() -> nn.Module:
-        return task.make_network(tcfg, cfg.hidden, cfg.network, cfg.kernel, cfg.precision, cfg.headroom)
-
     # strict validation: the same rhythms as the critic's validation windows, plus metric patterns
     val_score = None
     if cfg.validation != "critic":
@@ -384,7 +391,7 @@ def make_trainer(cfg: DrumExperimentConfig, history: ValidationHistory | None = 
         corners = cfg.validation != "strict" or cfg.validation_history
         plants = box.with_nominal(tcfg.plant) if corners else None
         val_score = strict_val_score(rhythms, tcfg, plants, cfg.validation, cfg.robust_floor, history)
-    return CollaborativeTrainer(network, critic, n_networks=cfg.n_networks, lr=cfg.lr,
+    return CollaborativeTrainer(lambda: policy_network(cfg), critic, n_networks=cfg.n_networks, lr=cfg.lr,
                                 batch_size=cfg.batch_size, seed=cfg.seed,
                                 backend="loop" if cfg.network == "conv" else "auto", lr_schedule="cosine",
                                 lr_final=cfg.lr_final, schedule_steps=cfg.max_steps, quiet=cfg.quiet,
