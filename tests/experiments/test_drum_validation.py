@@ -48,9 +48,9 @@ def test_robust_validation_is_the_mean_over_the_nominal_and_corner_plants(tmp_pa
     nets = [exp.StrokeController(cfg.task)]  # timed by the nominal model: its score differs per plant
     scripted = [exp.sim_cosines(nets, rhythms, cfg.task, p)[0][0][0] for p in plants]
     assert scripted[0] > 0.99 and min(scripted[1:]) < 0.9
-    robust = exp.strict_val_score(rhythms, cfg.task, plants)(nets)  # type: ignore[arg-type]
+    robust = exp.strict_val_score(rhythms, cfg.task, plants)(nets)
     assert robust == pytest.approx([sum(scripted) / 3])
-    assert exp.strict_val_score(rhythms, cfg.task)(nets) == pytest.approx([scripted[0]])  # type: ignore[arg-type]
+    assert exp.strict_val_score(rhythms, cfg.task)(nets) == pytest.approx([scripted[0]])
 
 
 def test_bad_validation_choice(tmp_path: Path) -> None:
