@@ -125,3 +125,26 @@ def test_quick_budget_goal(tmp_path: Path) -> None:
     for i in (1, 2, 3):
         row = results["rows"][f"theta{i}"]
         assert row["sim"] >= 0.8, (i, row)
+
+
+def test_replay_metric_patterns_join_the_replayed_windows(tmp_path: Path) -> None:
+    cfg = _tiny(tmp_path, replay_rounds=1, n_replay_rhythms=1)
+    trainer = exp.make_trainer(cfg)
+    plain = exp.replay_windows(trainer, cfg, 0)  # [N * rhythms * windows, 32]
+    cfg2 = _tiny(tmp_path, replay_rounds=1, n_replay_rhythms=1, n_replay_metric=2)
+    both = exp.replay_windows(trainer, cfg2, 0)
+    windows = plain.shape[0] // cfg.n_networks  # one 10 s rhythm per network
+    assert both.shape[0] == 3 * plain.shape[0]  # 1 random + 2 metric rhythms per network
+    assert torch.equal(both[:windows], plain[:windows])  # the random rhythm comes first, unchanged
+    tcfg = cfg.task
+    pattern = exp.material.metric_patterns(2, tcfg, exp.REPLAY_METRIC_SEED + 1000 * cfg.seed, 10_000)[0]
+    first = exp.material.to_grid([pattern], 10_000).view(-1, tcfg.bin_ms).amax(-1)[: tcfg.n_bins]
+    assert torch.equal(both[windows, 2:2 + tcfg.n_bins], first)  # its first window's target bins
+    exp.run(cfg2)
+    assert "2 metric patterns per replay round" in (tmp_path / "run" / "table.md").read_text()
+
+
+def test_bad_replay_metric(tmp_path: Path) -> None:
+    with pytest.raises(ValueError, match="--n-replay-metric must be >= 0"):
+        exp.run(_tiny(tmp_path, n_replay_metric=-1))
+    assert not (tmp_path / "run").exists()

@@ -9,8 +9,8 @@ import json
 from pathlib import Path
 
 HERE = Path(__file__).parent
-print("| run | budget | sigma | batch | horizon | seed | theta_1 / theta_2 / theta_3 | chosen | chosen's validation return"
-      " | training s | chosen, 10,000 episodes |")
+print("| run | budget | sigma | batch | horizon | seed | theta_1 / theta_2 / theta_3 | chosen"
+      " | chosen's validation return | training s | chosen, 10,000 episodes |")
 print("|---|---|---|---|---|---|---|---|---|---|---|")
 for run in sorted(p for p in HERE.iterdir() if (p / "results.json").exists()):
     r = json.loads((run / "results.json").read_text())
@@ -21,5 +21,6 @@ for run in sorted(p for p in HERE.iterdir() if (p / "results.json").exists()):
     val = r["selection"]["kept_sim_return"][k]
     ev = run / "eval-10000.json"
     ten = f"{json.loads(ev.read_text())['mean']:.2f}" if ev.exists() else "—"
-    print(f"| {run.name} | {r['budget']} | {c['explore_sigma']} | {c['batch_size']} | {c['horizon']} | {c['seed']} | {means} | {r['chosen']} "
+    print(f"| {run.name} | {r['budget']} | {c['explore_sigma']} | {c['batch_size']} | {c['horizon']} "
+          f"| {c['seed']} | {means} | {r['chosen']} "
           f"({rows[r['chosen']]['mean']:.2f}) | {val:.1f} | {r['train_wall_s']['cnt']:.0f} | {ten} |")

@@ -132,6 +132,9 @@ class DrumExperimentConfig(RunOptions):
     states, the rhythm's targets) join the training windows (0: generated states only)."""
     n_replay_rhythms: int = 64
     """Rhythms played per replay round."""
+    n_replay_metric: int = 0
+    """Beyond the paper: metric patterns (quarter to sixteenth notes at 60-180 bpm, seeds apart
+    from validation and test) also played in each replay round; 0: random rhythms only."""
     n_val_rhythms: int = 16
     """Playable random rhythms for validation (their own seed)."""
     n_val_metric: int = 16
@@ -173,6 +176,7 @@ BUDGETS: dict[str, dict[str, Any]] = {
 }
 
 TEST_SEED = 30_000  # held-out rhythms: never a training or validation seed
+REPLAY_METRIC_SEED = 1_000_000  # + 1000 * seed + stage: replayed metric patterns (n_replay_metric)
 
 
 def config_for(budget: str, **overrides: Any) -> DrumExperimentConfig:
@@ -218,6 +222,7 @@ def validate(cfg: DrumExperimentConfig) -> None:
         (cfg.n_val_metric >= 0, "--n-val-metric must be >= 0"),
         (cfg.replay_rounds >= 0 and cfg.n_replay_rhythms >= 1, "--replay-rounds must be >= 0, "
          "--n-replay-rhythms >= 1"),
+        (cfg.n_replay_metric >= 0, f"--n-replay-metric must be >= 0, got {cfg.n_replay_metric}"),
         (cfg.test_duration_ms >= 1000 and cfg.test_duration_ms % cfg.task.window_ms == 0,
          "--test-duration-ms must be >= 1000 and a multiple of the 200 ms window"),
     ])
@@ -310,10 +315,14 @@ def strict_val_score(rhythms: list[material.Rhythm], tcfg: DrumConfig,
 
 
 def replay_windows(trainer: CollaborativeTrainer, cfg: DrumExperimentConfig, stage: int) -> torch.Tensor:
-    """The windows the current networks meet on ``n_replay_rhythms`` new training rhythms:
-    ``[N * rhythms * windows, 32]`` (their own states at each window start)."""
+    """The windows the current networks meet on ``n_replay_rhythms`` new training rhythms
+    (and ``n_replay_metric`` metric patterns): ``[N * rhythms * windows, 32]`` (their own
+    states at each window start)."""
     tcfg = cfg.task
     rhythms = material.random_rhythms(cfg.n_replay_rhythms, tcfg, seed=5000 + 100 * cfg.seed + stage)[0]
+    if cfg.n_replay_metric:  # seeds >= 1e6: apart from validation's 2001 + seed and the test's
+        rhythms += material.metric_patterns(cfg.n_replay_metric, tcfg, REPLAY_METRIC_SEED + 1000 * cfg.seed
+                                            + stage, rhythms[0].duration_ms)
     nets = trainer.ensemble.networks()
     grid = material.to_grid(rhythms, rhythms[0].duration_ms).repeat(len(nets), 1)
     return task.play(_PerRow(nets), grid, tcfg).inputs.flatten(0, 1)

@@ -64,6 +64,7 @@ def table(results: dict[str, Any]) -> str:
         + (f", rebound penalty {cfg.rebound_penalty:g}" if cfg.rebound_penalty else "")
         + (f", height penalty {cfg.height_penalty:g} above {cfg.height_free:g} rad"
            if cfg.height_penalty else "")
+        + (f", {cfg.n_replay_metric} metric patterns per replay round" if cfg.n_replay_metric else "")
         + "; "
         f"inference network ({pick}): {results['chosen']}.",
         f"- sim: {results['sim_set']['random']} held-out playable random rhythms + "
