@@ -18,8 +18,11 @@ registries we can reach, so all three parts are **our** stand-ins:
 from __future__ import annotations
 
 import dataclasses
+import tempfile
 import warnings
 from dataclasses import dataclass
+from pathlib import Path
+from types import ModuleType
 
 import numpy as np
 
@@ -144,9 +147,32 @@ def render(onsets_ms: np.ndarray, loudness: np.ndarray, duration_ms: float, worl
     return audio.astype(np.float32)
 
 
-def _raw_detect(audio: np.ndarray, world: RealWorld) -> np.ndarray:
-    import librosa
+LIBROSA_LOCK = Path(tempfile.gettempdir()) / "cntrain-librosa-import.lock"
+"""The lock file :func:`_librosa` holds while librosa imports (and compiles its caches)."""
 
+
+def _librosa() -> ModuleType:
+    """``librosa``, imported under an inter-process file lock.
+
+    Its first import compiles and caches numba gufuncs, and two processes doing that at once
+    can leave each other half-written cache files that crash the reader (a segfault; numba
+    issue #10128; we hit it running two seeds side by side on a fresh install: 6 of 10
+    staggered pairs crashed without the lock, none of 10 with it, ``docs/results/librosa-race/``).
+    The lock makes a second process wait and then load the finished cache.  Platforms
+    without ``fcntl`` import without it."""
+    try:
+        import fcntl
+    except ImportError:  # pragma: no cover - Windows
+        import librosa.onset
+        return librosa
+    with open(LIBROSA_LOCK, "a") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)  # released when the file closes
+        import librosa.onset  # librosa loads submodules lazily: this one pulls in the gufuncs
+    return librosa
+
+
+def _raw_detect(audio: np.ndarray, world: RealWorld) -> np.ndarray:
+    librosa = _librosa()
     with warnings.catch_warnings():  # a short FFT leaves some of the 128 mel bands empty: harmless here
         warnings.filterwarnings("ignore", message="Empty filters detected")
         envelope = librosa.onset.onset_strength(y=audio, sr=world.sample_rate, hop_length=world.hop_length,
