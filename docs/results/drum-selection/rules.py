@@ -11,7 +11,12 @@ seeded draw; ``--selection best``: the highest kept score) and scores the kept n
 the held-out rhythms ("sim") and on the stand-in ("real"), exactly as ``cntrain reproduce
 drum`` does.  Only validation data decides what is kept; the test sets only score it.
 
-    python docs/results/drum-selection/rules.py runs/drum-hist-s0 ... > docs/results/drum-selection/rules.md
+A third pick, added 2026-12-18 (``slow pick``): the kept network whose kept parameters
+validated best on the slow corner, from the observation that at ``--rebound-penalty 0.5``
+the networks that fail the stand-in strike later in their bins (seeds 14-19); a held-out
+test of it is on runs not used to form it.  ``--strict-only`` scores only the strict rule.
+
+    python docs/results/drum-selection/rules.py [--strict-only] runs/drum-hist-s0 ... > OUT.md
 """
 
 from __future__ import annotations
@@ -55,15 +60,15 @@ def keep(scores: np.ndarray) -> tuple[list[int], list[float]]:
     return idx, [float(scores[v, i]) for i, v in enumerate(idx)]
 
 
-def main(runs: list[Path]) -> None:
+def main(runs: list[Path], rules: list[tuple[str, exp.Validation, float]]) -> None:
     latency = real.detection_latency_ms()
-    counts = {name: {"random": 0, "best": 0, "networks": 0} for name, _, _ in RULES}
+    counts = {name: {"random": 0, "best": 0, "slow": 0, "networks": 0} for name, _, _ in rules}
     for run in runs:
         cfg = load_config(run)
         hist = torch.load(run / "checkpoints" / "validation_history.pt", weights_only=False)
         per_plant = np.array(hist["scores"])  # [validations, networks, plants]
         picks = {}
-        for name, rule, floor in RULES:
+        for name, rule, floor in rules:
             combined = np.stack([exp.combine_plant_scores(s, rule, floor) for s in per_plant])
             picks[name] = keep(combined)
         unique = sorted({(v, i) for idx, _ in picks.values() for i, v in enumerate(idx)})
@@ -72,7 +77,7 @@ def main(runs: list[Path]) -> None:
         rows, _ = exp.evaluate(nets, exp.held_out_rhythms(cfg), performance, cfg, latency)
         score = {u: r for u, r in zip(unique, rows, strict=True)}
         own = json.loads((run / "results.json").read_text())
-        for name, rule, floor in RULES:  # the run's own rule must give the run's own figures
+        for name, rule, floor in rules:  # the run's own rule must give the run's own figures
             if rule == cfg.validation and (rule != "floor" or floor == cfg.robust_floor):
                 for i, v in enumerate(picks[name][0]):
                     mine, theirs = score[(v, i)], own["rows"][f"theta{i + 1}"]
@@ -80,30 +85,34 @@ def main(runs: list[Path]) -> None:
         rnd = int(torch.randint(cfg.n_networks, (1,), generator=torch.Generator().manual_seed(cfg.seed)))
         print(f"## {run.name} (seed {cfg.seed}; random pick theta_{rnd + 1}; {len(per_plant)} validations)")
         print("| rule | kept at step (theta_1 / 2 / 3) | validation: nominal / slow / fast of each | "
-              "sim | real | best pick | both goals: random / best |")
-        print("|---|---|---|---|---|---|---|")
-        for name, _, _ in RULES:
+              "sim | real | best pick | slow pick | both goals: random / best / slow |")
+        print("|---|---|---|---|---|---|---|---|")
+        for name, _, _ in rules:
             idx, kept = picks[name]
             best = max(range(cfg.n_networks), key=lambda i: kept[i])
+            slow = max(range(cfg.n_networks), key=lambda i: per_plant[idx[i], i, 1])
             r = [score[(v, i)] for i, v in enumerate(idx)]
             ok = [x["sim"] >= 0.99 and x["real"] >= 0.90 for x in r]
             counts[name]["random"] += ok[rnd]
             counts[name]["best"] += ok[best]
+            counts[name]["slow"] += ok[slow]
             counts[name]["networks"] += sum(ok)
             sims = " / ".join(f"{x['sim']:.4f}" for x in r)
             reals = " / ".join(f"{x['real']:.3f}" for x in r)
             val = " ; ".join("/".join(f"{c:.3f}" for c in per_plant[v, i]) for i, v in enumerate(idx))
             print(f"| {name} | {' / '.join(str((v + 1) * cfg.eval_every) for v in idx)} | {val} | "
                   f"{sims} | {reals} | "
-                  f"theta_{best + 1} | {'yes' if ok[rnd] else 'no'} / {'yes' if ok[best] else 'no'} |")
+                  f"theta_{best + 1} | theta_{slow + 1} | "
+                  + " / ".join("yes" if ok[k] else "no" for k in (rnd, best, slow)) + " |")
         print()
     print(f"## Over {len(runs)} runs: chosen network meeting both goals (sim >= 0.99, real >= 0.90)")
-    print("| rule | random pick (paper) | best pick | networks meeting both |")
-    print("|---|---|---|---|")
+    print("| rule | random pick (paper) | best pick | slow pick | networks meeting both |")
+    print("|---|---|---|---|---|")
     for name, c in counts.items():
         print(f"| {name} | {c['random']} of {len(runs)} | {c['best']} of {len(runs)} | "
-              f"{c['networks']} of {3 * len(runs)} |")
+              f"{c['slow']} of {len(runs)} | {c['networks']} of {3 * len(runs)} |")
 
 
 if __name__ == "__main__":
-    main([Path(a) for a in sys.argv[1:]])
+    args = sys.argv[1:]
+    main([Path(a) for a in args if a != "--strict-only"], RULES[:1] if "--strict-only" in args else RULES)
