@@ -22,14 +22,14 @@ def test_detector_recovers_rendered_strikes_to_a_millisecond() -> None:
 
 def test_librosa_import_waits_for_another_process_holding_the_lock() -> None:
     fcntl = pytest.importorskip("fcntl")
-    child = ("import sys; from cntrain.tasks.drum_real import _librosa; print('ready', flush=True); "
+    child = ("from cntrain.tasks.drum_real import _librosa; print('ready', flush=True); "
              "_librosa(); print('imported', flush=True)")
     with open(real.LIBROSA_LOCK, "a") as lock:
         fcntl.flock(lock, fcntl.LOCK_EX)
         proc = subprocess.Popen([sys.executable, "-c", child], stdout=subprocess.PIPE, text=True)
         assert proc.stdout is not None
         assert proc.stdout.readline().strip() == "ready"
-        time.sleep(5.0)  # an unlocked import of the cached librosa takes about 1 s here
+        time.sleep(5.0)  # an unlocked import of the cached librosa took 1.6 s here
         assert proc.poll() is None, "the child imported librosa while the lock was held"
     out, _ = proc.communicate(timeout=120)
     assert proc.returncode == 0 and out.strip() == "imported"

@@ -18,6 +18,7 @@ registries we can reach, so all three parts are **our** stand-ins:
 from __future__ import annotations
 
 import dataclasses
+import functools
 import tempfile
 import warnings
 from dataclasses import dataclass
@@ -151,13 +152,15 @@ LIBROSA_LOCK = Path(tempfile.gettempdir()) / "cntrain-librosa-import.lock"
 """The lock file :func:`_librosa` holds while librosa imports (and compiles its caches)."""
 
 
+@functools.cache
 def _librosa() -> ModuleType:
-    """``librosa``, imported under an inter-process file lock.
+    """``librosa``, imported under an inter-process file lock (once per process).
 
     Its first import compiles and caches numba gufuncs, and two processes doing that at once
     can leave each other half-written cache files that crash the reader (a segfault; numba
-    issue #10128; we hit it running two seeds side by side on a fresh install: 6 of 10
-    staggered pairs crashed without the lock, none of 10 with it, ``docs/results/librosa-race/``).
+    issue #10128; we hit it running two seeds side by side on a fresh install: 6 and 8 of 10
+    staggered pairs crashed without the lock in two runs, none with it,
+    ``docs/results/librosa-race/``).
     The lock makes a second process wait and then load the finished cache.  Platforms
     without ``fcntl`` import without it."""
     try:
