@@ -98,6 +98,34 @@ def test_train_cosine_is_smooth_where_the_strict_metric_is_not() -> None:
     assert drum.strict_cosine([35.0], [39.0], 200) == 1.0 and drum.strict_cosine([35.0], [40.0], 200) == 0.0
 
 
+def test_train_cosine_aim_moves_the_target_bump() -> None:
+    target = torch.zeros(1, 20)
+    target[0, 3] = 1  # bin [30, 40), centre 34.5; aimed 2 ms earlier: 32.5
+    at_32, at_36 = torch.zeros(1, 200), torch.zeros(1, 200)
+    at_32[0, 32], at_36[0, 36] = 1, 1
+    aimed = [drum.train_cosine(target, p, CFG, 3.0, aim_ms=-2.0).item() for p in (at_32, at_36)]
+    # 0.5 and 3.5 ms from the aimed bump: exp(-d^2 / (4 sigma^2))
+    assert aimed[0] == pytest.approx(math.exp(-(0.5**2) / 36), abs=2e-3)
+    assert aimed[1] == pytest.approx(math.exp(-(3.5**2) / 36), abs=2e-3)
+    # without the aim the two are 2.5 and 1.5 ms from the centre, so the later strike ranks first
+    centred = [drum.train_cosine(target, p, CFG, 3.0).item() for p in (at_32, at_36)]
+    assert centred[1] > centred[0]
+
+
+def test_critic_with_aim_prefers_early_strikes_and_rejects_aims_outside_the_bin() -> None:
+    # full-speed down strokes from rest at the top, started 0 and 5 ms into the window: onsets
+    # at 50 and 55 ms, ms 0 and ms 5 of the target bin 5 (centre 54.5)
+    early = torch.cat([torch.full((10,), -30.0), torch.full((30,), 30.0)])
+    late = torch.cat([torch.zeros(1), torch.full((10,), -30.0), torch.full((29,), 30.0)])
+    x, y = _window([5]), torch.stack([early, late])[:, None]  # y: [N=2, B=1, 40]
+    for kind in ("plain", "dense"):
+        centre = drum.make_critic(CFG, kind)(x, y)[:, 0]
+        aimed = drum.make_critic(CFG, kind, aim_ms=-3.0)(x, y)[:, 0]  # bump at 51.5 ms
+        assert centre[1] > centre[0] and aimed[0] > aimed[1], kind
+    with pytest.raises(ValueError, match="aim_ms must lie inside the bin"):
+        drum.make_critic(CFG, aim_ms=5.0)
+
+
 def test_plain_critic_scores_a_strike_on_time() -> None:
     # full-speed down stroke from rest at the top sounds at t = 50 ms (bin 5), then lift
     y = torch.cat([torch.full((1, 1, 10), -30.0), torch.full((1, 1, 30), 30.0)], -1)

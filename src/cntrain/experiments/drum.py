@@ -96,6 +96,9 @@ class DrumExperimentConfig(RunOptions):
     strict_weight: float = 0.0
     """Beyond the paper: weight of the window's strict 10 ms cosine (the evaluation metric on the
     window) added to the critic's score, so an onset just outside its bin ranks below one inside."""
+    aim_ms: float = 0.0
+    """Beyond the paper: the critic's target bumps sit this many ms from each bin's centre
+    (negative: earlier in the bin, leaving room for a plant that strikes late; 0: the centre)."""
     explore_sigma: float = 0.0
     """Beyond the paper: the critic scores every command plus Gaussian noise of this std (rad/s)
     and Eq. 2-3 pull toward those scored commands (0: off, the paper)."""
@@ -214,6 +217,8 @@ def validate(cfg: DrumExperimentConfig) -> None:
          "start again with --overwrite"),
         (cfg.height_penalty >= 0 and cfg.height_free >= 0, "--height-penalty and --height-free must be >= 0"),
         (cfg.strict_weight >= 0, "--strict-weight must be >= 0"),
+        (abs(cfg.aim_ms) < cfg.task.bin_ms / 2,
+         f"--aim-ms must lie inside the bin: |aim-ms| < {cfg.task.bin_ms / 2:g}"),
         (cfg.explore_sigma >= 0, "--explore-sigma must be >= 0 (0: off)"),
         (0 <= cfg.corner_spread < 1 and cfg.corner_delay_ms >= 0,
          "--corner-spread must be in [0, 1) and --corner-delay-ms >= 0"),
@@ -390,7 +395,7 @@ def make_trainer(cfg: DrumExperimentConfig, history: ValidationHistory | None = 
                               plant_spread=spread, rebound_penalty=cfg.rebound_penalty,
                               rebound_ms=cfg.rebound_ms, corners=box if cfg.corners else None,
                               height_penalty=cfg.height_penalty, height_free=cfg.height_free,
-                              strict_weight=cfg.strict_weight)
+                              strict_weight=cfg.strict_weight, aim_ms=cfg.aim_ms)
 
     # strict validation: the same rhythms as the critic's validation windows, plus metric patterns
     val_score = None

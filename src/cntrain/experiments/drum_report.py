@@ -64,6 +64,7 @@ def table(results: dict[str, Any]) -> str:
         + (f", rebound penalty {cfg.rebound_penalty:g}" if cfg.rebound_penalty else "")
         + (f", height penalty {cfg.height_penalty:g} above {cfg.height_free:g} rad"
            if cfg.height_penalty else "")
+        + (f", critic aims {cfg.aim_ms:+g} ms from the bin centre" if cfg.aim_ms else "")
         + (f", {cfg.n_replay_metric} metric patterns per replay round" if cfg.n_replay_metric else "")
         + "; "
         f"inference network ({pick}): {results['chosen']}.",

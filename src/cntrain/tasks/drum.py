@@ -56,11 +56,12 @@ def _cos(a: Tensor, b: Tensor) -> Tensor:
 
 
 @functools.lru_cache(maxsize=16)
-def _kernels(n_bins: int, bin_ms: int, length: int, sigma: float) -> tuple[Tensor, Tensor]:
+def _kernels(n_bins: int, bin_ms: int, length: int, sigma: float,
+             aim_ms: float = 0.0) -> tuple[Tensor, Tensor]:
     """``(bumps [n_bins, length], smooth [length, length])``: a Gaussian bump of width
-    ``sigma`` ms at each bin centre, and the matrix that puts one on every ms."""
+    ``sigma`` ms at each bin centre moved by ``aim_ms``, and the matrix that puts one on every ms."""
     t = torch.arange(length, dtype=torch.float32)
-    centres = torch.arange(n_bins, dtype=torch.float32) * bin_ms + (bin_ms - 1) / 2
+    centres = torch.arange(n_bins, dtype=torch.float32) * bin_ms + (bin_ms - 1) / 2 + aim_ms
     bumps = torch.exp(-((t - centres[:, None]) ** 2) / (2 * sigma**2))
     smooth = torch.exp(-((t[:, None] - t[None, :]) ** 2) / (2 * sigma**2))
     return _flush_subnormal(bumps), _flush_subnormal(smooth)
@@ -79,15 +80,17 @@ def _smooth(produced: Tensor, smooth: Tensor) -> Tensor:
 
 
 def train_cosine(target_bins: Tensor, produced: Tensor, cfg: DrumConfig, sigma: float,
-                 floor: float | None = None) -> Tensor:
+                 floor: float | None = None, aim_ms: float = 0.0) -> Tensor:
     """Smoothed cosine of one window: targets (``target_bins: [M, n_bins]`` 0/1, a Gaussian
     bump of width ``sigma`` ms at each bin centre) against ``produced: [M, T]`` (a per-ms
     train, e.g. 0/1 onsets, each ms smoothed by the same bump) -> ``[M]``.
 
     With ``floor``, the produced train's norm in the denominator is at least ``floor``
     times the target's, so a faint train of the right shape scores ``amplitude / floor``,
-    not 1; windows without targets then score ``1 - min(1, |produced| / (floor |bump|))``."""
-    bumps, smooth = _kernels(target_bins.shape[-1], cfg.bin_ms, produced.shape[-1], float(sigma))
+    not 1; windows without targets then score ``1 - min(1, |produced| / (floor |bump|))``.
+    ``aim_ms`` moves the target bumps from the bin centre (negative: earlier in the bin)."""
+    bumps, smooth = _kernels(target_bins.shape[-1], cfg.bin_ms, produced.shape[-1], float(sigma),
+                             float(aim_ms))
     target, made = target_bins.to(produced.dtype) @ bumps, _smooth(produced, smooth)
     if floor is None:
         return _cos(target, made)
@@ -213,7 +216,8 @@ def make_critic(cfg: DrumConfig, kind: CriticKind = "dense", wide_sigma_ms: floa
                 wide_weight: float = 1.0, plant_spread: PlantSpread | None = None,
                 rebound_penalty: float = 0.0, rebound_ms: int = 20,
                 corners: PlantCorners | None = None, height_penalty: float = 0.0,
-                height_free: float = 0.2, strict_weight: float = 0.0) -> Callable[[Tensor, Tensor], Tensor]:
+                height_free: float = 0.2, strict_weight: float = 0.0,
+                aim_ms: float = 0.0) -> Callable[[Tensor, Tensor], Tensor]:
     """Training critic ``critic(x: [B, 32], y: [N, B, 40]) -> [N, B]`` (higher is better).
 
     Each of the N * B command windows is played on the nominal plant from the state in x;
@@ -244,6 +248,9 @@ def make_critic(cfg: DrumConfig, kind: CriticKind = "dense", wide_sigma_ms: floa
     (:func:`window_strict_cosine`: the evaluation metric's 10 ms bins on this window), so an
     onset 1 ms outside its bin ranks below one just inside, which the smoothed terms barely
     tell apart.
+    Beyond the paper, ``aim_ms`` moves the target bumps of the smoothed terms from the centre of
+    each 10 ms bin (negative: earlier), so the critic prefers strikes early in their bins and a
+    plant that delivers them late (a slower motor, an actuation delay) leaves them inside.
 
     The window's end state matters for the next one, so the plant runs ``continuation_ms``
     further with ``u = 0`` and the score covers that stretch too (against the look-ahead
@@ -256,20 +263,22 @@ def make_critic(cfg: DrumConfig, kind: CriticKind = "dense", wide_sigma_ms: floa
         raise ValueError(f"continuation_ms must be a multiple of {cfg.bin_ms} in [0, {cfg.lookahead_ms}]")
     if corners is not None and plant_spread is not None:
         raise ValueError("use one of plant_spread (random plants) and corners (fixed plants), not both")
+    if not abs(aim_ms) < cfg.bin_ms / 2:
+        raise ValueError(f"aim_ms must lie inside the bin: |aim_ms| < {cfg.bin_ms / 2}, got {aim_ms!r}")
 
     def score_trace(bins: Tensor, phi: Tensor, omega: Tensor, loud: Tensor) -> Tensor:
         """``bins: [R, bins]`` against one played trace (``[R, T]`` each) -> ``[R]``."""
         score = torch.zeros(bins.shape[0])
         onsets = (loud > 0).to(phi.dtype)
         if kind in ("plain", "dense"):
-            score = score + train_cosine(bins, onsets, cfg, cfg.sigma_ms)
+            score = score + train_cosine(bins, onsets, cfg, cfg.sigma_ms, aim_ms=aim_ms)
         if kind == "wide" or (kind == "dense" and wide_weight):
             weight = wide_weight if kind == "dense" else 1.0
-            score = score + weight * train_cosine(bins, onsets, cfg, wide_sigma_ms)
+            score = score + weight * train_cosine(bins, onsets, cfg, wide_sigma_ms, aim_ms=aim_ms)
         if kind in ("soft", "dense"):
             soft = (-omega).clamp_min(0) / cfg.command_scale * torch.exp(-phi / soft_height)
             weight = soft_weight if kind == "dense" else 1.0
-            score = score + weight * train_cosine(bins, soft, cfg, soft_sigma_ms, soft_floor)
+            score = score + weight * train_cosine(bins, soft, cfg, soft_sigma_ms, soft_floor, aim_ms)
             score = score - count_penalty * (onsets.sum(-1) - bins.sum(-1)).abs()
         if rebound_penalty:
             score = score - rebound_penalty * rebounds(onsets, rebound_ms)
