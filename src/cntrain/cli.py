@@ -1,8 +1,8 @@
 """Command line: ``cntrain reproduce <experiment>``, ``cntrain eval pendulum``, ``cntrain bench <what>``.
 
 Experiment flags are generated from the experiment's config dataclass (tyro);
-``--budget`` picks the preset the other flags start from.  Bad arguments exit
-with status 2 and a one-line message; Ctrl-C saves a checkpoint and exits 130.
+``--budget`` (and, for pendulum and drum, ``--recipe``) picks the preset the other flags
+start from.  Bad arguments exit with status 2 and a one-line message; Ctrl-C saves a checkpoint and exits 130.
 """
 
 from __future__ import annotations
@@ -33,13 +33,15 @@ EXPERIMENTS: dict[str, tuple[type, Callable[..., Any], Callable[[Any], dict[str,
 }
 
 
-def _budget(args: Sequence[str], default: str) -> str:
+def _flag(args: Sequence[str], flag: str, default: str) -> str:
+    """The value of ``flag`` in ``args`` (``--flag V`` or ``--flag=V``; the last wins), else ``default``."""
+    value = default
     for i, a in enumerate(args):
-        if a == "--budget" and i + 1 < len(args):
-            return args[i + 1]
-        if a.startswith("--budget="):
-            return a.split("=", 1)[1]
-    return default
+        if a == flag and i + 1 < len(args):
+            value = args[i + 1]
+        elif a.startswith(flag + "="):
+            value = a.split("=", 1)[1]
+    return value
 
 
 def _split_lists(args: list[str]) -> list[str]:
@@ -79,8 +81,11 @@ def _parse(cls: type, args: list[str], default: Any, prog: str) -> Any:
 
 def _reproduce(name: str, args: list[str]) -> int:
     cls, preset, runner = EXPERIMENTS[name]
-    budget = _budget(args, cls().budget)
-    cfg = _parse(cls, args, preset(budget), f"cntrain reproduce {name}")
+    base = cls()
+    # presets the other flags start from: the budget, then (pendulum, drum) a named recipe
+    recipe = {"recipe": _flag(args, "--recipe", base.recipe)} if hasattr(base, "recipe") else {}
+    default = preset(_flag(args, "--budget", base.budget), **recipe)
+    cfg = _parse(cls, args, default, f"cntrain reproduce {name}")
     results = runner(cfg)
     out = Path(cfg.out)
     print((out / "table.md").read_text())

@@ -1,3 +1,4 @@
+import dataclasses
 import json
 from pathlib import Path
 
@@ -118,6 +119,32 @@ def test_unknown_budget() -> None:
         exp.config_for("huge")
 
 
+def test_recipe_presets_set_the_readme_recipe_and_later_flags_win() -> None:
+    quick = exp.config_for("quick", recipe="recommended")
+    assert quick.recipe == "recommended"
+    assert (quick.headroom, quick.rebound_penalty, quick.height_penalty, quick.corners, quick.validation,
+            quick.explore_sigma, quick.aim_ms) == (1.5, 0.5, 0.5, True, "strict", 2.0, -1.5)
+    assert quick.selection == "best"
+    assert (quick.batch_size, quick.eval_every, quick.max_steps, quick.replay_rounds) == (128, 250, 2500, 4)
+    paper = exp.config_for("paper", recipe="recommended")  # the 24-seed recipe of the README
+    assert (paper.batch_size, paper.eval_every, paper.max_steps, paper.replay_rounds) == (128, 250, 10000, 19)
+    assert (paper.corners, paper.aim_ms) == (True, -1.5)
+    assert exp.config_for("quick", recipe="recommended", aim_ms=0.0, max_steps=7).aim_ms == 0.0
+    plain = exp.config_for("quick")  # the paper recipe: every beyond-paper option off
+    assert plain == exp.config_for("quick", recipe="paper") and plain.recipe == "paper"
+    assert (plain.headroom, plain.rebound_penalty, plain.height_penalty, plain.corners, plain.explore_sigma,
+            plain.aim_ms, plain.max_steps) == (1.0, 0.0, 0.0, False, 0.0, 0.0, 5000)
+    assert plain.selection == "random"
+
+
+def test_unknown_recipe_fails_naming_the_flag(tmp_path: Path) -> None:
+    with pytest.raises(ValueError, match=r"unknown recipe 'best'.*--recipe"):
+        exp.config_for("quick", recipe="best")
+    with pytest.raises(ValueError, match="--recipe must be paper|recommended"):
+        exp.run(dataclasses.replace(_tiny(tmp_path), recipe="best"))  # type: ignore[arg-type]
+    assert not (tmp_path / "run").exists()
+
+
 @pytest.mark.slow
 def test_quick_budget_goal(tmp_path: Path) -> None:
     """The issue's quick-budget goal on the real preset (about 2.5 min on 2 busy cores), seed 0:
@@ -126,6 +153,17 @@ def test_quick_budget_goal(tmp_path: Path) -> None:
     for i in (1, 2, 3):
         row = results["rows"][f"theta{i}"]
         assert row["sim"] >= 0.8, (i, row)
+
+
+@pytest.mark.slow
+def test_recommended_quick_recipe_meets_both_goals_on_seed_0(tmp_path: Path) -> None:
+    """``--budget quick --recipe recommended`` (about 3 min), seed 0: the chosen network meets the
+    issue's full goals, sim >= 0.99 and real >= 0.90 (measured 0.9949 / 0.9800, README), and every
+    network the quick goal (sim >= 0.8)."""
+    results = exp.run(exp.config_for("quick", "recommended", out=tmp_path / "run", quiet=True))
+    chosen = results["rows"][results["chosen"]]
+    assert chosen["sim"] >= 0.99 and chosen["real"] >= 0.90, chosen
+    assert min(results["rows"][f"theta{i}"]["sim"] for i in (1, 2, 3)) >= 0.8
 
 
 def test_replay_metric_patterns_join_the_replayed_windows(tmp_path: Path) -> None:

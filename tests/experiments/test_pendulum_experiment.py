@@ -193,3 +193,22 @@ def test_visited_training_states_run_and_are_deterministic(tmp_path: Path) -> No
     b = exp.run(exp.config_for("quick", out=tmp_path / "b", **kw))
     c = exp.run(exp.config_for("quick", out=tmp_path / "c", **{**kw, "train_states": "uniform"}))
     assert a["rows"] == b["rows"] and a["rows"] != c["rows"]
+
+
+def test_recipe_recommended_adds_the_exploration_noise_and_later_flags_win() -> None:
+    plain = exp.config_for("quick")
+    assert (plain.recipe, plain.explore_sigma) == ("paper", 0.0)
+    for budget in ("quick", "paper"):
+        rec = exp.config_for(budget, recipe="recommended")
+        assert (rec.recipe, rec.explore_sigma, rec.max_steps) == ("recommended", 0.3,
+                                                                   exp.config_for(budget).max_steps)
+    assert exp.config_for("quick", recipe="recommended", explore_sigma=1.0).explore_sigma == 1.0
+    with pytest.raises(ValueError, match=r"unknown recipe 'fast'.*--recipe"):
+        exp.config_for("quick", recipe="fast")
+
+
+def test_an_experiment_without_recipes_refuses_one() -> None:
+    from cntrain.experiments import griewank
+    from cntrain.experiments.common import preset
+    with pytest.raises(ValueError, match="no named recipes"):
+        preset(griewank.GriewankConfig, griewank.BUDGETS, "quick", recipe="recommended")

@@ -29,14 +29,27 @@ from ..core.checkpoint import atomic_write_text
 
 __all__ = ["preset", "check_config", "prepare_out", "to_jsonable", "write_json", "aggregate_seeds",
            "markdown_table", "plot_curves", "neg_log_error", "RunOptions", "TrainingFields",
-           "training_checks", "require", "output_folder"]
+           "training_checks", "require", "output_folder", "Recipe", "Recipes"]
 
 
-def preset(cls: type[Any], budgets: Mapping[str, Mapping[str, Any]], budget: str, **overrides: Any) -> Any:
-    """Config ``cls()`` with the preset of ``budget`` and then ``overrides`` on top."""
+Recipe = Literal["paper", "recommended"]  # paper: the paper's design; recommended: beyond it (README)
+Recipes = Mapping[str, Mapping[str, Mapping[str, Any]]]  # recipe -> budget -> field values
+
+
+def preset(cls: type[Any], budgets: Mapping[str, Mapping[str, Any]], budget: str,
+           recipes: Recipes | None = None, recipe: str = "paper", **overrides: Any) -> Any:
+    """Config ``cls()`` with the preset of ``budget``, then (for an experiment with named
+    ``recipes``) ``recipe``'s settings for that budget, then ``overrides`` on top."""
     if budget not in budgets:
         raise ValueError(f"unknown budget {budget!r}; choose one of {sorted(budgets)}")
-    return dataclasses.replace(cls(), **{"budget": budget, **budgets[budget], **overrides})
+    named: dict[str, Any] = {}
+    if recipes is not None:
+        if recipe not in recipes:
+            raise ValueError(f"unknown recipe {recipe!r}; choose one of {sorted(recipes)} (--recipe)")
+        named = {"recipe": recipe, **recipes[recipe].get(budget, {})}
+    elif recipe != "paper":
+        raise ValueError(f"{cls.__name__} has no named recipes (--recipe {recipe!r})")
+    return dataclasses.replace(cls(), **{"budget": budget, **budgets[budget], **named, **overrides})
 
 
 def check_config(cfg: Any, budgets: Mapping[str, Any], extra: Sequence[tuple[bool, str]] = ()) -> None:

@@ -32,11 +32,21 @@ from ..tasks import drum_material as material
 from ..tasks import drum_real as real
 from ..tasks.drum import CriticKind, Precision
 from ..tasks.drum_plant import DrumConfig, PlantParams
-from .common import RunOptions, output_folder, plot_curves, preset, require, training_checks, write_json
+from .common import (
+    Recipe,
+    Recipes,
+    RunOptions,
+    output_folder,
+    plot_curves,
+    preset,
+    require,
+    training_checks,
+    write_json,
+)
 from .drum_report import PAPER, plot_performance, table
 
-__all__ = ["DrumExperimentConfig", "PAPER", "ValidationHistory", "combine_plant_scores", "config_for",
-           "held_out_rhythms", "make_trainer", "policy_network", "run"]
+__all__ = ["DrumExperimentConfig", "PAPER", "RECIPES", "ValidationHistory", "combine_plant_scores",
+           "config_for", "held_out_rhythms", "make_trainer", "policy_network", "run"]
 
 Validation = Literal["strict", "critic", "robust", "worst", "floor"]
 
@@ -46,8 +56,12 @@ class DrumExperimentConfig(RunOptions):
     """Drum experiment (paper Section 4.4, Table 6); defaults: the paper budget.
 
     ``--budget quick`` (about 3 min on 2 CPU cores) swaps in the short preset (``BUDGETS``)
-    before other flags apply; ``--seed`` seeds initialisation, batches and training rhythms."""
+    and ``--recipe recommended`` the beyond-paper recipe (``RECIPES``) before other flags
+    apply; ``--seed`` seeds initialisation, batches and training rhythms."""
 
+    recipe: Recipe = "paper"
+    """paper: the paper's design (with our dense critic; every beyond-paper option off);
+    recommended: the README's beyond-paper recipe for this budget (``RECIPES``), set before other flags."""
     out: Path = Path("runs/drum")
     """Output folder for results.json, table.md, performance.png, curves.png, config.json."""
     task: DrumConfig = field(default_factory=DrumConfig)
@@ -178,19 +192,36 @@ BUDGETS: dict[str, dict[str, Any]] = {
     "quick": {"batch_size": 128, "max_steps": 5000, "eval_every": 250, "replay_rounds": 9},
 }
 
+# Beyond the paper (README, Drum strikes): short strokes from a critic aimed early in the bin,
+# scored on the nominal and two corner plants, with exploration noise, and the best-validated
+# network kept for inference instead of a random one; measured over the same 24 seeds at
+# 10,000 steps (docs/results/drum-aim/) and at 2,500 (docs/results/drum-quick-recipe/).
+_RECOMMENDED: dict[str, Any] = {"headroom": 1.5, "rebound_penalty": 0.5, "height_penalty": 0.5,
+                                "corners": True, "validation": "strict", "explore_sigma": 2.0, "aim_ms": -1.5,
+                                "selection": "best"}
+RECIPES: Recipes = {
+    "paper": {"paper": {}, "quick": {}},
+    "recommended": {
+        "paper": {**_RECOMMENDED, "batch_size": 128, "eval_every": 250, "max_steps": 10_000,
+                  "replay_rounds": 19},
+        "quick": {**_RECOMMENDED, "max_steps": 2500, "replay_rounds": 4},
+    },
+}
+
 TEST_SEED = 30_000  # held-out rhythms: never a training or validation seed
 REPLAY_METRIC_SEED = 1_000_000  # + 1000 * seed + stage: replayed metric patterns (n_replay_metric)
 
 
-def config_for(budget: str, **overrides: Any) -> DrumExperimentConfig:
-    """The preset of ``budget`` with ``overrides`` on top."""
-    cfg: DrumExperimentConfig = preset(DrumExperimentConfig, BUDGETS, budget, **overrides)
+def config_for(budget: str, recipe: str = "paper", **overrides: Any) -> DrumExperimentConfig:
+    """The preset of ``budget``, then ``recipe``'s settings for that budget, then ``overrides``."""
+    cfg: DrumExperimentConfig = preset(DrumExperimentConfig, BUDGETS, budget, RECIPES, recipe, **overrides)
     return cfg
 
 
 def validate(cfg: DrumExperimentConfig) -> None:
     require(cfg.budget, BUDGETS, [
         *training_checks(cfg),
+        (cfg.recipe in RECIPES, f"--recipe must be {'|'.join(RECIPES)}"),
         (min(cfg.n_train_rhythms, cfg.n_val_rhythms, cfg.n_test_random + cfg.n_test_metric) >= 1,
          "--n-train-rhythms, --n-val-rhythms and the test sets need at least one rhythm"),
         (cfg.critic in ("plain", "wide", "soft", "dense"), "--critic must be plain|wide|soft|dense"),

@@ -52,7 +52,9 @@ def table(results: dict[str, Any]) -> str:
             else "beyond the paper: the best kept validation score")
     lines += [
         "",
-        f"- budget `{results['budget']}`: {results['steps']} steps ({results['samples_seen']} windows), "
+        f"- budget `{results['budget']}`"
+        + (f", recipe `{cfg.recipe}` (beyond the paper)" if cfg.recipe != "paper" else "")
+        + f": {results['steps']} steps ({results['samples_seen']} windows), "
         f"stop: {results['stop_reason']}, training {results['train_wall_s']:.0f} s, total "
         f"{results['wall_s']:.0f} s; network `{cfg.network}` {list(cfg.hidden)}, batch {cfg.batch_size}, "
         f"critic `{cfg.critic}`, validation `{cfg.validation}`"

@@ -31,9 +31,9 @@ from ..baselines.pendulum_control import CEMPlanner, DPController
 from ..core.checkpoint import FORMAT, VERSION, atomic_save, atomic_write_text, load
 from ..core.trainer import CollaborativeTrainer
 from ..tasks import pendulum as task
-from .common import plot_curves, prepare_out, write_json
+from .common import Recipe, Recipes, plot_curves, prepare_out, preset, write_json
 
-__all__ = ["PendulumConfig", "PAPER_100", "PAPER_10K", "METHODS", "config_for", "run",
+__all__ = ["PendulumConfig", "PAPER_100", "PAPER_10K", "METHODS", "RECIPES", "config_for", "run",
            "fit_selecting_by_episodes", "cnt_schedule_steps"]
 
 Budget = Literal["quick", "paper"]
@@ -58,10 +58,14 @@ PAPER_10K = {
 class PendulumConfig:
     """Inverted pendulum (paper Section 4.3, Tables 4-5); defaults: the paper budget.
 
-    ``--budget quick`` swaps in the short preset (``BUDGETS``) before other flags apply."""
+    ``--budget quick`` swaps in the short preset (``BUDGETS``) and ``--recipe recommended`` the
+    beyond-paper recipe (``RECIPES``) before other flags apply."""
 
     budget: Budget = "paper"
     """quick (CNT <= 3 min on 2 CPU cores) or paper (long CNT run, all baselines)."""
+    recipe: Recipe = "paper"
+    """paper: the paper's design (README defaults; no beyond-paper option on); recommended: the
+    README's beyond-paper recipe (``RECIPES``: exploration noise), set before other flags."""
     out: Path = Path("runs/pendulum")
     """Output folder for results.json, table.md, plots, config.json, checkpoints/."""
     seed: int = 0
@@ -178,11 +182,19 @@ BUDGETS: dict[str, dict[str, Any]] = {
 }
 
 
-def config_for(budget: str, **overrides: Any) -> PendulumConfig:
-    """The preset of ``budget`` with ``overrides`` on top."""
-    if budget not in BUDGETS:
-        raise ValueError(f"unknown budget {budget!r}; choose one of {sorted(BUDGETS)}")
-    return dataclasses.replace(PendulumConfig(), **{"budget": budget, **BUDGETS[budget], **overrides})
+# Beyond the paper (README, Inverted pendulum, --explore-sigma): the critic scores the planned
+# torques plus N(0, 0.3^2) noise; the chosen network of seeds 0-5 is then 0.5-3.2% behind
+# planner25 at the quick budget, against 3.7-57.6% without (docs/results/pendulum-explore/).
+RECIPES: Recipes = {
+    "paper": {"paper": {}, "quick": {}},
+    "recommended": {"paper": {"explore_sigma": 0.3}, "quick": {"explore_sigma": 0.3}},
+}
+
+
+def config_for(budget: str, recipe: str = "paper", **overrides: Any) -> PendulumConfig:
+    """The preset of ``budget``, then ``recipe``'s settings for that budget, then ``overrides``."""
+    cfg: PendulumConfig = preset(PendulumConfig, BUDGETS, budget, RECIPES, recipe, **overrides)
+    return cfg
 
 
 def validate(cfg: PendulumConfig) -> None:
@@ -190,6 +202,7 @@ def validate(cfg: PendulumConfig) -> None:
         raise ValueError(f"unknown budget {cfg.budget!r}; choose one of {sorted(BUDGETS)}")
     unknown = sorted(set(cfg.methods) - set(METHODS))
     checks = [
+        (cfg.recipe in RECIPES, f"--recipe must be {'|'.join(RECIPES)}"),
         (not unknown, f"--methods: unknown {unknown}; choose from {' '.join(METHODS)}"),
         (len(cfg.methods) >= 1, "--methods needs at least one method"),
         (len(cfg.episodes) >= 1 and min(cfg.episodes) >= 1, "--episodes needs counts >= 1"),
@@ -611,7 +624,9 @@ def run(cfg: PendulumConfig) -> dict[str, Any]:
         "restarts": trained.get("restarts"),
     }
     notes = [
-        f"budget `{cfg.budget}`; episodes start at `reset(seed={cfg.eval_seed} + e)`; chosen network "
+        f"budget `{cfg.budget}`"
+        + (f", recipe `{cfg.recipe}` (beyond the paper)" if cfg.recipe != "paper" else "")
+        + f"; episodes start at `reset(seed={cfg.eval_seed} + e)`; chosen network "
         f"(select_by={cfg.select_by}, selection={cfg.selection}): {chosen}; training wall s: "
         + ", ".join(f"{k} {v:.0f}" for k, v in trained["wall_s"].items()),
         "geomean = -exp(mean(log(-return))); the paper's Table 4 is its *best* 100-episode window, "
