@@ -175,14 +175,14 @@ def test_reproduce_drum(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> N
 def test_reproduce_drum_recipe_applies_before_the_other_flags(tmp_path: Path,
                                                              capsys: pytest.CaptureFixture[str]) -> None:
     (tmp_path / "perf.txt").write_text("250\n600\n")
-    args = ["reproduce", "drum", "--budget", "quick", "--recipe", "recommended", "--aim-ms", "-1",
+    args = ["reproduce", "drum", "--budget", "quick", "--recipe", "recommended", "--aim-ms", "-2",
             "--out", str(tmp_path / "r"), "--rhythm-file", str(tmp_path / "perf.txt"), *DRUM_TINY]
     assert main(args) == 0
     assert "recipe `recommended`" in capsys.readouterr().out  # table.md names it
     cfg = json.loads((tmp_path / "r" / "results.json").read_text())["config"]
     assert (cfg["recipe"], cfg["corners"], cfg["explore_sigma"]) == ("recommended", True, 2.0)
     assert cfg["headroom"] == 1.5
-    assert (cfg["aim_ms"], cfg["max_steps"], cfg["batch_size"]) == (-1.0, 4, 16)  # later flags win
+    assert (cfg["aim_ms"], cfg["max_steps"], cfg["batch_size"]) == (-2.0, 4, 16)  # the flags given win
 
 
 def test_reproduce_drum_unknown_recipe_exits_2(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:

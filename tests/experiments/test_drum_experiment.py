@@ -123,9 +123,10 @@ def test_recipe_presets_set_the_readme_recipe_and_later_flags_win() -> None:
     quick = exp.config_for("quick", recipe="recommended")
     assert quick.recipe == "recommended"
     assert (quick.headroom, quick.rebound_penalty, quick.height_penalty, quick.corners, quick.validation,
-            quick.explore_sigma, quick.aim_ms) == (1.5, 0.5, 0.5, True, "strict", 2.0, -1.5)
+            quick.explore_sigma, quick.aim_ms) == (1.5, 0.5, 0.5, True, "strict", 2.0, -1.0)
     assert quick.selection == "best"
     assert (quick.batch_size, quick.eval_every, quick.max_steps, quick.replay_rounds) == (128, 250, 2500, 4)
+    assert (quick.n_val_rhythms, quick.n_val_metric) == (32, 32)
     paper = exp.config_for("paper", recipe="recommended")  # the 24-seed recipe of the README
     assert (paper.batch_size, paper.eval_every, paper.max_steps, paper.replay_rounds) == (128, 250, 10000, 19)
     assert (paper.corners, paper.aim_ms) == (True, -1.5)
@@ -158,7 +159,7 @@ def test_quick_budget_goal(tmp_path: Path) -> None:
 @pytest.mark.slow
 def test_recommended_quick_recipe_meets_both_goals_on_seed_0(tmp_path: Path) -> None:
     """``--budget quick --recipe recommended`` (about 3 min), seed 0: the chosen network meets the
-    issue's full goals, sim >= 0.99 and real >= 0.90 (measured 0.9949 / 0.9800, README), and every
+    issue's full goals, sim >= 0.99 and real >= 0.90 (measured 0.9941 / 0.9641, README), and every
     network the quick goal (sim >= 0.8)."""
     results = exp.run(exp.config_for("quick", "recommended", out=tmp_path / "run", quiet=True))
     chosen = results["rows"][results["chosen"]]

@@ -204,7 +204,10 @@ RECIPES: Recipes = {
     "recommended": {
         "paper": {**_RECOMMENDED, "batch_size": 128, "eval_every": 250, "max_steps": 10_000,
                   "replay_rounds": 19},
-        "quick": {**_RECOMMENDED, "max_steps": 2500, "replay_rounds": 4},
+        # at 2,500 steps an aim of -1.0 ms did better than -1.5 (22 against 21 of 24 seeds), and twice
+        # the validation rhythms kept better parameters (66 against 64 of 72 networks meet both goals)
+        "quick": {**_RECOMMENDED, "aim_ms": -1.0, "n_val_rhythms": 32, "n_val_metric": 32, "max_steps": 2500,
+                  "replay_rounds": 4},
     },
 }
 
