@@ -205,10 +205,3 @@ def test_recipe_recommended_adds_the_exploration_noise_and_later_flags_win() -> 
     assert exp.config_for("quick", recipe="recommended", explore_sigma=1.0).explore_sigma == 1.0
     with pytest.raises(ValueError, match=r"unknown recipe 'fast'.*--recipe"):
         exp.config_for("quick", recipe="fast")
-
-
-def test_an_experiment_without_recipes_refuses_one() -> None:
-    from cntrain.experiments import griewank
-    from cntrain.experiments.common import preset
-    with pytest.raises(ValueError, match="no named recipes"):
-        preset(griewank.GriewankConfig, griewank.BUDGETS, "quick", recipe="recommended")

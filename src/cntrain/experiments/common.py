@@ -29,7 +29,7 @@ from ..core.checkpoint import atomic_write_text
 
 __all__ = ["preset", "check_config", "prepare_out", "to_jsonable", "write_json", "aggregate_seeds",
            "markdown_table", "plot_curves", "neg_log_error", "RunOptions", "TrainingFields",
-           "training_checks", "require", "output_folder", "Recipe", "Recipes"]
+           "training_checks", "require", "output_folder", "Recipe", "Recipes", "recipe_check"]
 
 
 Recipe = Literal["paper", "recommended"]  # paper: the paper's design; recommended: beyond it (README)
@@ -46,10 +46,15 @@ def preset(cls: type[Any], budgets: Mapping[str, Mapping[str, Any]], budget: str
     if recipes is not None:
         if recipe not in recipes:
             raise ValueError(f"unknown recipe {recipe!r}; choose one of {sorted(recipes)} (--recipe)")
-        named = {"recipe": recipe, **recipes[recipe].get(budget, {})}
+        named = {"recipe": recipe, **recipes[recipe][budget]}
     elif recipe != "paper":
         raise ValueError(f"{cls.__name__} has no named recipes (--recipe {recipe!r})")
     return dataclasses.replace(cls(), **{"budget": budget, **budgets[budget], **named, **overrides})
+
+
+def recipe_check(recipe: str, recipes: Recipes) -> tuple[bool, str]:
+    """``(ok, message)``: ``recipe`` names one of ``recipes`` (for a config built without :func:`preset`)."""
+    return recipe in recipes, f"--recipe must be {'|'.join(recipes)}"
 
 
 def check_config(cfg: Any, budgets: Mapping[str, Any], extra: Sequence[tuple[bool, str]] = ()) -> None:

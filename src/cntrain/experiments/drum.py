@@ -39,6 +39,7 @@ from .common import (
     output_folder,
     plot_curves,
     preset,
+    recipe_check,
     require,
     training_checks,
     write_json,
@@ -224,7 +225,7 @@ def config_for(budget: str, recipe: str = "paper", **overrides: Any) -> DrumExpe
 def validate(cfg: DrumExperimentConfig) -> None:
     require(cfg.budget, BUDGETS, [
         *training_checks(cfg),
-        (cfg.recipe in RECIPES, f"--recipe must be {'|'.join(RECIPES)}"),
+        recipe_check(cfg.recipe, RECIPES),
         (min(cfg.n_train_rhythms, cfg.n_val_rhythms, cfg.n_test_random + cfg.n_test_metric) >= 1,
          "--n-train-rhythms, --n-val-rhythms and the test sets need at least one rhythm"),
         (cfg.critic in ("plain", "wide", "soft", "dense"), "--critic must be plain|wide|soft|dense"),

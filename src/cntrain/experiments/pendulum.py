@@ -31,7 +31,7 @@ from ..baselines.pendulum_control import CEMPlanner, DPController
 from ..core.checkpoint import FORMAT, VERSION, atomic_save, atomic_write_text, load
 from ..core.trainer import CollaborativeTrainer
 from ..tasks import pendulum as task
-from .common import Recipe, Recipes, plot_curves, prepare_out, preset, write_json
+from .common import Recipe, Recipes, plot_curves, prepare_out, preset, recipe_check, write_json
 
 __all__ = ["PendulumConfig", "PAPER_100", "PAPER_10K", "METHODS", "RECIPES", "config_for", "run",
            "fit_selecting_by_episodes", "cnt_schedule_steps"]
@@ -183,8 +183,8 @@ BUDGETS: dict[str, dict[str, Any]] = {
 
 
 # Beyond the paper (README, Inverted pendulum, --explore-sigma): the critic scores the planned
-# torques plus N(0, 0.3^2) noise; the chosen network of seeds 0-5 is then 0.5-3.2% behind
-# planner25 at the quick budget, against 3.7-57.6% without (docs/results/pendulum-explore/).
+# torques plus N(0, 0.3^2) noise; the chosen network of seeds 0-5 was then 0.5-3.2% behind
+# planner25 at the quick budget, against 3.7-57.6% without (docs/results/pendulum-explore/, 2026-12-13).
 RECIPES: Recipes = {
     "paper": {"paper": {}, "quick": {}},
     "recommended": {"paper": {"explore_sigma": 0.3}, "quick": {"explore_sigma": 0.3}},
@@ -202,7 +202,7 @@ def validate(cfg: PendulumConfig) -> None:
         raise ValueError(f"unknown budget {cfg.budget!r}; choose one of {sorted(BUDGETS)}")
     unknown = sorted(set(cfg.methods) - set(METHODS))
     checks = [
-        (cfg.recipe in RECIPES, f"--recipe must be {'|'.join(RECIPES)}"),
+        recipe_check(cfg.recipe, RECIPES),
         (not unknown, f"--methods: unknown {unknown}; choose from {' '.join(METHODS)}"),
         (len(cfg.methods) >= 1, "--methods needs at least one method"),
         (len(cfg.episodes) >= 1 and min(cfg.episodes) >= 1, "--episodes needs counts >= 1"),
