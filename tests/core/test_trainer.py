@@ -67,11 +67,14 @@ def _params(t: cntrain.CollaborativeTrainer) -> dict[str, torch.Tensor]:
     return {k: v.detach().clone() for k, v in t.ensemble.params().items()}
 
 
-@pytest.mark.parametrize(("data", "explore_sigma"), [("sampler", 0.0), ("dataset", 0.0), ("dataset", 0.05)])
-def test_resume_is_bit_identical(tmp_path: Path, data: str, explore_sigma: float) -> None:
+@pytest.mark.parametrize(("data", "explore_sigma", "samples"),
+                         [("sampler", 0.0, 1), ("dataset", 0.0, 1), ("dataset", 0.05, 1),
+                          ("sampler", 0.05, 3)])
+def test_resume_is_bit_identical(tmp_path: Path, data: str, explore_sigma: float, samples: int) -> None:
     """2000 steps straight == 1000 steps, save, new trainer, restore, 1000 more."""
     inputs = sampler if data == "sampler" else torch.rand(1000, 1) * 2 - 1
-    kw = dict(lr_schedule="cosine", lr_final=1e-4, schedule_steps=2000, explore_sigma=explore_sigma)
+    kw = dict(lr_schedule="cosine", lr_final=1e-4, schedule_steps=2000, explore_sigma=explore_sigma,
+              explore_samples=samples)
     fit = dict(val_inputs=X_VAL, eval_every=250, patience=None)
     straight = make(**kw)
     done = straight.fit(inputs, max_steps=2000, **fit)
@@ -122,6 +125,48 @@ def test_explore_sigma_scores_perturbed_outputs_and_still_learns(tmp_path: Path)
         make().restore(tmp_path / "noisy.pt")
     with pytest.raises(ValueError, match="explore_sigma"):
         make(explore_sigma=-1.0)
+
+
+def test_explore_samples_keep_each_networks_best_draw_as_a_plain_loop_would() -> None:
+    """K draws per network, one critic call [K * N, B, out]; per (network, sample) the
+    best-scoring draw and its score, checked against a loop over draws."""
+    calls: list[tuple[int, ...]] = []
+
+    def spy(x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
+        calls.append(tuple(y.shape))
+        return critic(x, y)
+
+    t = make(critic=spy, explore_sigma=0.5, explore_samples=4)
+    x = sampler(64, torch.Generator().manual_seed(1))
+    y = t.ensemble(x).detach()  # [3, 64, 1]
+    state = t.gen.get_state()
+    scored, scores, n_bad = t._explore(x, y)
+    assert calls == [(12, 64, 1)] and n_bad == 0 and scored.shape == y.shape and scores.shape == (3, 64)
+    t.gen.set_state(state)
+    draws = y.unsqueeze(0) + 0.5 * torch.randn((4, 3, 64, 1), generator=t.gen)  # the same draws
+    for n in range(3):
+        for b in range(64):
+            per_draw = [float(critic(x[b : b + 1], draws[k, n, b].view(1, 1, 1))) for k in range(4)]
+            best = max(range(4), key=lambda k: per_draw[k])  # first of equals, as max(dim=0)
+            assert torch.equal(scored[n, b], draws[best, n, b])
+            assert scores[n, b].item() == pytest.approx(per_draw[best], abs=1e-6)
+
+
+def test_one_explore_sample_is_the_plain_noise_and_more_still_learn(tmp_path: Path) -> None:
+    fit = dict(val_inputs=X_VAL, eval_every=250, patience=None)
+    one = make(explore_sigma=0.05).fit(sampler, max_steps=200, **fit)
+    also_one = make(explore_sigma=0.05, explore_samples=1).fit(sampler, max_steps=200, **fit)
+    assert one.history.train_loss == also_one.history.train_loss
+    four = make(explore_sigma=0.05, explore_samples=4)
+    result = four.fit(sampler, max_steps=1500, **fit)
+    assert all(mae(net) < 0.1 for net in result.networks)
+    four.save(tmp_path / "four.pt")
+    with pytest.raises(ValueError, match="explore_samples"):
+        make(explore_sigma=0.05).restore(tmp_path / "four.pt")
+    with pytest.raises(ValueError, match="explore_samples"):
+        make(explore_sigma=0.05, explore_samples=0)
+    with pytest.raises(ValueError, match="explore_sigma"):
+        make(explore_samples=2)  # draws without noise would all be equal
 
 
 def test_val_score_replaces_the_critic_on_val_inputs() -> None:

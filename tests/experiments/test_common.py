@@ -1,6 +1,8 @@
+import json
+
 import pytest
 
-from cntrain.experiments import griewank
+from cntrain.experiments import common, griewank
 from cntrain.experiments.common import preset, recipe_check
 
 
@@ -13,3 +15,12 @@ def test_recipe_check_names_the_flag_and_the_choices() -> None:
     recipes = {"paper": {"quick": {}}, "recommended": {"quick": {}}}
     assert recipe_check("paper", recipes) == (True, "--recipe must be paper|recommended")
     assert recipe_check("best", recipes)[0] is False
+
+
+def test_machine_names_the_cpu_its_simd_level_and_versions() -> None:
+    import torch
+
+    info = common.machine()
+    assert info["cpu_capability"] == torch.backends.cpu.get_cpu_capability() and info["cpu"]
+    assert info["torch"] == torch.__version__ and info["torch_threads"] >= 1
+    json.dumps(info)  # plain data: it goes into results.json

@@ -106,7 +106,8 @@ def test_empty_performance_is_scored_as_defined(tmp_path: Path) -> None:
                                  {"init_from": Path("no/such/cnt.pt")}, {"rebound_penalty": -1.0},
                                  {"rebound_ms": 0}, {"corner_spread": 1.0}, {"corner_delay_ms": -1},
                                  {"height_penalty": -0.5}, {"strict_weight": -1.0}, {"explore_sigma": -1.0},
-                                 {"aim_ms": -5.0},
+                                 {"aim_ms": -5.0}, {"explore_samples": 2},
+                                 {"explore_samples": 0, "explore_sigma": 2.0},
                                  {"corners": True, "plant_spread": 0.2, "plant_groups": 8}])
 def test_bad_config_fails_before_any_work(tmp_path: Path, bad: dict) -> None:
     with pytest.raises(ValueError):

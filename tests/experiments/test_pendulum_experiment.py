@@ -73,6 +73,8 @@ def test_same_seed_same_rows(tmp_path: Path) -> None:
         ({"init_from": Path("no/such/cnt.pt")}, "init-from"),
         ({"restarts": 0}, "restarts"),
         ({"explore_sigma": -0.1}, "explore-sigma"),
+        ({"explore_samples": 0, "explore_sigma": 0.3}, "explore-samples"),
+        ({"explore_samples": 4}, "explore-samples"),  # draws without noise
     ],
 )
 def test_bad_config_fails_before_any_work(tmp_path: Path, override: dict[str, object], message: str) -> None:
@@ -205,3 +207,14 @@ def test_recipe_recommended_adds_the_exploration_noise_and_later_flags_win() -> 
     assert exp.config_for("quick", recipe="recommended", explore_sigma=1.0).explore_sigma == 1.0
     with pytest.raises(ValueError, match=r"unknown recipe 'fast'.*--recipe"):
         exp.config_for("quick", recipe="fast")
+
+
+def test_explore_samples_reach_the_trainer_and_change_the_run(tmp_path: Path) -> None:
+    import json
+
+    kw = {**TINY, "episodes": (3,), "methods": ("cnt",), "n_val_episodes": 8, "explore_sigma": 0.3}
+    one = exp.run(exp.config_for("quick", out=tmp_path / "one", **kw))
+    three = exp.run(exp.config_for("quick", out=tmp_path / "three", explore_samples=3, **kw))
+    assert one["rows"] != three["rows"]
+    assert json.loads((tmp_path / "three" / "config.json").read_text())["explore_samples"] == 3
+    assert three["machine"]["cpu_capability"] == one["machine"]["cpu_capability"]

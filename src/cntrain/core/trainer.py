@@ -91,6 +91,10 @@ class CollaborativeTrainer:
             output plus Gaussian noise of this standard deviation (output units; seeded by
             ``seed``), and Eq. 2-3 build their targets from those scored outputs, so the
             ranking still compares distinct outputs once the networks agree.
+        explore_samples: beyond the paper, with ``explore_sigma > 0``: each network's output
+            gets this many independent noise draws, the critic scores all of them, and the
+            best-scoring draw stands for the network in Eq. 1-3 (a one-step local search
+            around every network; 1 = one draw, the plain noise).
     """
 
     def __init__(
@@ -103,7 +107,7 @@ class CollaborativeTrainer:
         device: str | torch.device = "cpu", task: dict[str, Any] | None = None,
         distance: Distance = "l1",
         val_score: Callable[[list[nn.Module]], Sequence[float]] | None = None,
-        explore_sigma: float = 0.0,
+        explore_sigma: float = 0.0, explore_samples: int = 1,
     ) -> None:
         if not isinstance(n_networks, int) or n_networks < 2:
             raise ValueError(f"n_networks must be an integer >= 2 (paper: 3), got {n_networks!r}")
@@ -127,6 +131,10 @@ class CollaborativeTrainer:
             raise ValueError(f"distance must be 'l1' (paper, Eq. 1) or 'l2', got {distance!r}")
         if not (explore_sigma >= 0 and math.isfinite(explore_sigma)):
             raise ValueError(f"explore_sigma must be a number >= 0 (0: off), got {explore_sigma!r}")
+        if not isinstance(explore_samples, int) or explore_samples < 1:
+            raise ValueError(f"explore_samples must be an integer >= 1, got {explore_samples!r}")
+        if explore_samples > 1 and not explore_sigma:
+            raise ValueError("explore_samples > 1 needs explore_sigma > 0 (the draws would all be equal)")
         if not callable(critic):
             raise ValueError("critic must be callable: critic(x [B, in], y [N, B, out]) -> [N, B]")
         self.critic, self.n, self.lr, self.batch_size, self.seed = critic, n_networks, lr, batch_size, seed
@@ -134,6 +142,7 @@ class CollaborativeTrainer:
         self.schedule_steps = schedule_steps
         self.nonfinite, self.selection, self.collapse_fraction = nonfinite, selection, collapse_fraction
         self.distance, self.val_score, self.explore_sigma = distance, val_score, explore_sigma
+        self.explore_samples = explore_samples
         self.log_dir, self.quiet, self.device = log_dir, quiet, torch.device(device)
         self.task = task
         with torch.random.fork_rng(devices=[]):
@@ -180,11 +189,11 @@ class CollaborativeTrainer:
         for group in self.opt.param_groups:
             group["lr"] = lr
         y = self.ensemble(x)  # [N, B, out]
-        scored = None
-        if self.explore_sigma:  # [N, B, out]: what the critic scores and the targets come from
-            noise = torch.randn(y.shape, generator=self.gen, dtype=y.dtype).to(y.device)
-            scored = y.detach() + self.explore_sigma * noise
-        scores, n_bad = call_critic(self.critic, x, y if scored is None else scored, self.nonfinite)  # [N, B]
+        if self.explore_sigma:  # scored: [N, B, out], what stands for each network in Eq. 1-3
+            scored, scores, n_bad = self._explore(x, y.detach())
+        else:
+            scored = None
+            scores, n_bad = call_critic(self.critic, x, y, self.nonfinite)  # [N, B]
         st.nonfinite_count += n_bad
         losses = cnt_losses(y.flatten(2), scores, self.distance,
                             None if scored is None else scored.flatten(2))  # [N]
@@ -194,6 +203,22 @@ class CollaborativeTrainer:
         st.loss_sum += losses.detach().cpu()
         st.loss_count += 1
         st.step += 1
+
+    def _explore(self, x: Tensor, y: Tensor) -> tuple[Tensor, Tensor, int]:
+        """``y: [N, B, out]`` -> ``(scored [N, B, out], scores [N, B], non-finite count)``:
+        K = ``explore_samples`` noisy draws per network, all scored in one critic call as
+        ``[K * N, B, out]``, and per (network, sample) the best draw kept."""
+        k, n = self.explore_samples, self.n
+        noise = torch.randn((k, *y.shape), generator=self.gen, dtype=y.dtype).to(y.device)
+        draws = y.unsqueeze(0) + self.explore_sigma * noise  # [K, N, B, out]
+        if k == 1:
+            scores, n_bad = call_critic(self.critic, x, draws[0], self.nonfinite)
+            return draws[0], scores, n_bad
+        flat, n_bad = call_critic(self.critic, x, draws.flatten(0, 1), self.nonfinite)  # [K * N, B]
+        all_scores = flat.view(k, n, -1)  # [K, N, B]
+        scores, best = all_scores.max(dim=0)  # [N, B]; ties: the first draw
+        index = best.view(1, n, -1, *([1] * (y.dim() - 2))).expand(1, *y.shape)
+        return torch.gather(draws, 0, index)[0], scores, n_bad
 
     # -- validation ----------------------------------------------------------------
     @torch.no_grad()
@@ -359,7 +384,8 @@ class CollaborativeTrainer:
                 "lr_final": self.lr_final, "warmup_steps": self.warmup,
                 "schedule_steps": self.schedule_steps, "nonfinite": self.nonfinite,
                 "selection": self.selection, "collapse_fraction": self.collapse_fraction,
-                "distance": self.distance, "explore_sigma": self.explore_sigma}
+                "distance": self.distance, "explore_sigma": self.explore_sigma,
+                "explore_samples": self.explore_samples}
 
     def save(self, path: str | Path) -> None:
         """Write the whole training state atomically (resumable with :meth:`restore`)."""
@@ -397,7 +423,8 @@ class CollaborativeTrainer:
         continues exactly where the saved run stopped."""
         ck = read_checkpoint(path)
         # older checkpoints: Eq. 1, no exploration noise
-        mine, theirs = self.config(), {"distance": "l1", "explore_sigma": 0.0, **ck["config"]}
+        mine, theirs = self.config(), {"distance": "l1", "explore_sigma": 0.0, "explore_samples": 1,
+                            **ck["config"]}
         diff = {k: (theirs.get(k), v) for k, v in mine.items() if theirs.get(k) != v}
         if diff:
             raise ValueError(f"checkpoint {str(path)!r} was made with other settings "

@@ -3,7 +3,8 @@
 Every experiment writes the same layout into its ``--out`` folder:
 
 * ``results.json`` -- ``{"experiment", "budget", "metric", "unit", "rows": {name:
-  {"mean", "std", ...}}, "paper": {...}, "wall_s", "config"}``;
+  {"mean", "std", ...}}, "paper": {...}, "wall_s", "config", "machine"}`` (``machine``:
+  :func:`machine`, since the same seed's floats differ between CPUs);
 * ``table.md`` -- our numbers beside the paper's;
 * ``config.json`` -- the full configuration of the run;
 * plots (PNG), ``checkpoints/`` and TensorBoard logs under ``tb/``.
@@ -109,6 +110,31 @@ def to_jsonable(obj: Any) -> Any:
     if isinstance(obj, float) and not math.isfinite(obj):
         return None
     return obj
+
+
+def machine() -> dict[str, Any]:
+    """Where a run's numbers were made: the CPU, the SIMD level torch's kernels dispatch to
+    (e.g. AVX2, AVX512), threads and versions.  The same seed gives other floats on a CPU
+    with another SIMD level, and training runs then diverge (the pendulum's recipe-s0 run)."""
+    import platform
+
+    import numpy
+    import torch
+
+    cpu = platform.processor() or platform.machine()
+    with contextlib.suppress(OSError):
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    info: dict[str, Any] = {"cpu": cpu, "cpu_capability": torch.backends.cpu.get_cpu_capability(),
+                            "torch_threads": torch.get_num_threads(), "python": platform.python_version(),
+                            "torch": torch.__version__, "numpy": numpy.__version__}
+    with contextlib.suppress(ImportError):
+        import numba
+
+        info["numba"] = numba.__version__
+    return info
 
 
 def write_json(path: Path, obj: Any) -> None:

@@ -36,6 +36,7 @@ from .common import (
     Recipe,
     Recipes,
     RunOptions,
+    machine,
     output_folder,
     plot_curves,
     preset,
@@ -117,6 +118,9 @@ class DrumExperimentConfig(RunOptions):
     explore_sigma: float = 0.0
     """Beyond the paper: the critic scores every command plus Gaussian noise of this std (rad/s)
     and Eq. 2-3 pull toward those scored commands (0: off, the paper)."""
+    explore_samples: int = 1
+    """Beyond the paper, with --explore-sigma: noise draws per network and step; the critic scores
+    them all and each network's best-scoring draw stands for it in Eq. 1-3 (1: one draw)."""
     corners: bool = False
     """Beyond the paper: the critic scores every window as the mean over the nominal plant and
     the slow and fast corners of a mismatch box (corner_spread, corner_delay_ms)."""
@@ -255,6 +259,8 @@ def validate(cfg: DrumExperimentConfig) -> None:
         (abs(cfg.aim_ms) < cfg.task.bin_ms / 2,
          f"--aim-ms must lie inside the bin: |aim-ms| < {cfg.task.bin_ms / 2:g}"),
         (cfg.explore_sigma >= 0, "--explore-sigma must be >= 0 (0: off)"),
+        (cfg.explore_samples >= 1 and (cfg.explore_samples == 1 or cfg.explore_sigma > 0),
+         "--explore-samples must be >= 1, and > 1 only with --explore-sigma > 0"),
         (0 <= cfg.corner_spread < 1 and cfg.corner_delay_ms >= 0,
          "--corner-spread must be in [0, 1) and --corner-delay-ms >= 0"),
         (not (cfg.corners and (cfg.plant_spread or cfg.plant_max_delay_ms)),
@@ -445,7 +451,8 @@ def make_trainer(cfg: DrumExperimentConfig, history: ValidationHistory | None = 
                                 backend="loop" if cfg.network == "conv" else "auto", lr_schedule="cosine",
                                 lr_final=cfg.lr_final, schedule_steps=cfg.max_steps, quiet=cfg.quiet,
                                 selection=cfg.selection,
-                                log_dir=cfg.out / "tb", val_score=val_score, explore_sigma=cfg.explore_sigma)
+                                log_dir=cfg.out / "tb", val_score=val_score, explore_sigma=cfg.explore_sigma,
+                                explore_samples=cfg.explore_samples)
 
 
 def held_out_rhythms(cfg: DrumExperimentConfig) -> list[material.Rhythm]:
@@ -511,7 +518,8 @@ def _run(cfg: DrumExperimentConfig, t0: float) -> dict[str, Any]:
     results: dict[str, Any] = {
         "experiment": "drum", "budget": cfg.budget, "metric": "strict 10 ms cosine similarity",
         "unit": "cosine", "rows": rows, "paper": PAPER, "wall_s": wall, "train_wall_s": t_train,
-        "config": cfg, "cntrain_version": __version__, "chosen": f"theta{result.chosen + 1}",
+        "config": cfg, "cntrain_version": __version__, "machine": machine(),
+        "chosen": f"theta{result.chosen + 1}",
         "steps": result.steps, "samples_seen": result.samples_seen, "stop_reason": result.stop_reason,
         "performance": {"source": source, "onsets": int(len(performance.onsets_ms)),
                         "duration_s": performance.duration_ms / 1000.0},

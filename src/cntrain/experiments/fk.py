@@ -28,7 +28,16 @@ from ..core.trainer import CollaborativeTrainer
 from ..nets import mlp
 from ..tasks.ik import fk_critic
 from ..tasks.kinematics import KinematicChain, load_chain
-from .common import check_config, markdown_table, neg_log_error, plot_curves, prepare_out, preset, write_json
+from .common import (
+    check_config,
+    machine,
+    markdown_table,
+    neg_log_error,
+    plot_curves,
+    prepare_out,
+    preset,
+    write_json,
+)
 
 __all__ = ["FKConfig", "PAPER", "BUDGETS", "config_for", "run"]
 
@@ -161,7 +170,8 @@ def run(cfg: FKConfig) -> dict[str, Any]:
     ratios = {k: rows[k]["mean"] / rows["phi"]["mean"] for k in rows if k != "phi"}
     results: dict[str, Any] = {
         "experiment": "fk", "budget": cfg.budget, "metric": "||FK(q) - g(q)||", "unit": "cm", "rows": rows,
-        "paper": PAPER, "wall_s": wall, "config": cfg, "cntrain_version": __version__, "ratio_to_phi": ratios,
+        "paper": PAPER, "wall_s": wall, "config": cfg, "cntrain_version": __version__, "machine": machine(),
+        "ratio_to_phi": ratios,
         "runs": [{"cnt_wall_s": res.wall_s, "phi_wall_s": phi.wall_s, "cnt_stop": res.stop_reason,
                   "cnt_samples": res.samples_seen, "phi_samples": phi.samples_seen,
                   "chosen": f"theta{res.chosen + 1}", "collapses": res.collapses, "curves": curves}],

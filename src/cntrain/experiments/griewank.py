@@ -27,6 +27,7 @@ from ..tasks import griewank as task
 from .common import (
     aggregate_seeds,
     check_config,
+    machine,
     markdown_table,
     neg_log_error,
     plot_curves,
@@ -208,7 +209,7 @@ def run(cfg: GriewankConfig) -> dict[str, Any]:
     results: dict[str, Any] = {
         "experiment": "griewank", "budget": cfg.budget, "metric": "absolute error |f(x) - g(x)|",
         "unit": "f units", "rows": rows, "paper": PAPER, "wall_s": wall, "config": cfg,
-        "cntrain_version": __version__,
+        "cntrain_version": __version__, "machine": machine(),
         "runs": infos,  # per seed: wall times, stop reason, samples, chosen network, collapses,
         # and the curves' data: label -> [samples seen, -log(validation MAE)]
         "ratio_to_phi": ratios,

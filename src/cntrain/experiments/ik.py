@@ -33,7 +33,16 @@ from ..core.ranking import Distance
 from ..core.trainer import CollaborativeTrainer
 from ..tasks import ik as task
 from ..tasks.kinematics import KinematicChain, load_chain
-from .common import check_config, markdown_table, neg_log_error, plot_curves, prepare_out, preset, write_json
+from .common import (
+    check_config,
+    machine,
+    markdown_table,
+    neg_log_error,
+    plot_curves,
+    prepare_out,
+    preset,
+    write_json,
+)
 
 __all__ = ["IKConfig", "PAPER", "BUDGETS", "config_for", "lr_at", "run", "save_ik_checkpoint"]
 
@@ -313,7 +322,7 @@ def run(cfg: IKConfig) -> dict[str, Any]:
         "unit": "cm", "rows": rows, "paper": PAPER, "paper_metric": "mean_vs_jacobian (100 targets)",
         "wall_s": wall, "config": cfg, "chain": {"source": chain.source, "ee": chain.ee,
                                                  "joints": chain.joint_names},
-        "cntrain_version": __version__, "runs": {str(w): i for w, i in infos.items()},
+        "cntrain_version": __version__, "machine": machine(), "runs": {str(w): i for w, i in infos.items()},
     }
     for width in cfg.sizes:
         plot_curves(cfg.out / f"curves_{width}.png", infos[width]["curves"], "samples seen",

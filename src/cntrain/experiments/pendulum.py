@@ -31,7 +31,7 @@ from ..baselines.pendulum_control import CEMPlanner, DPController
 from ..core.checkpoint import FORMAT, VERSION, atomic_save, atomic_write_text, load
 from ..core.trainer import CollaborativeTrainer
 from ..tasks import pendulum as task
-from .common import Recipe, Recipes, plot_curves, prepare_out, preset, recipe_check, write_json
+from .common import Recipe, Recipes, machine, plot_curves, prepare_out, preset, recipe_check, write_json
 
 __all__ = ["PendulumConfig", "PAPER_100", "PAPER_10K", "METHODS", "RECIPES", "config_for", "run",
            "fit_selecting_by_episodes", "cnt_schedule_steps"]
@@ -128,6 +128,9 @@ class PendulumConfig:
     explore_sigma: float = 0.0
     """Beyond the paper: CNT's critic scores every planned torque plus Gaussian noise of this std
     (N m; the dynamics clip to [-2, 2]) and Eq. 2-3 pull toward those scored plans (0: off)."""
+    explore_samples: int = 1
+    """Beyond the paper, with --explore-sigma: noise draws per network and step; the critic scores
+    them all and each network's best-scoring draw stands for it in Eq. 1-3 (1: one draw)."""
     rank_on: Literal["torques", "raw"] = "torques"
     """Where Eq. 1-3 act: torques (2 tanh inside the network) or raw pre-tanh outputs (ablation;
     the critic and the evaluation apply 2 tanh, checkpoints hold the raw networks)."""
@@ -241,6 +244,8 @@ def validate(cfg: PendulumConfig) -> None:
          f"--terminal-policy {cfg.terminal_policy}: no such file (a policy.pt of an earlier pendulum run)"),
         (cfg.rank_on in ("torques", "raw"), "--rank-on must be torques or raw"),
         (cfg.explore_sigma >= 0, "--explore-sigma must be >= 0 (0: off)"),
+        (cfg.explore_samples >= 1 and (cfg.explore_samples == 1 or cfg.explore_sigma > 0),
+         "--explore-samples must be >= 1, and > 1 only with --explore-sigma > 0"),
         (cfg.select_by in ("episodes", "critic"), "--select-by must be episodes or critic"),
         (cfg.n_val_episodes >= 1, "--n-val-episodes must be >= 1"),
         (cfg.schedule_steps is None or cfg.schedule_steps >= 1, "--schedule-steps must be >= 1"),
@@ -328,6 +333,7 @@ def _train(cfg: PendulumConfig, out: Path, dp: DPController | None) -> dict[str,
                 lr_final=cfg.lr_final,
                 schedule_steps=cnt_schedule_steps(cfg),
                 explore_sigma=cfg.explore_sigma,
+                explore_samples=cfg.explore_samples,
             )
             if cfg.init_from is not None:
                 trainer.init_from(cfg.init_from)
@@ -617,7 +623,7 @@ def run(cfg: PendulumConfig) -> dict[str, Any]:
         "train_wall_s": trained["wall_s"],
         "wall_s": wall,
         "config": cfg,
-        "cntrain_version": __version__,
+        "cntrain_version": __version__, "machine": machine(),
         "eval_seeds": [cfg.eval_seed, cfg.eval_seed + n_max - 1],
         "curves": trained["curves"],
         "selection": trained.get("selection"),
