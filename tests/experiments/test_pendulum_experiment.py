@@ -200,10 +200,12 @@ def test_visited_training_states_run_and_are_deterministic(tmp_path: Path) -> No
 def test_recipe_recommended_adds_the_exploration_noise_and_later_flags_win() -> None:
     plain = exp.config_for("quick")
     assert (plain.recipe, plain.explore_sigma) == ("paper", 0.0)
-    for budget in ("quick", "paper"):
-        rec = exp.config_for(budget, recipe="recommended")
-        assert (rec.recipe, rec.explore_sigma, rec.max_steps) == ("recommended", 0.3,
-                                                                   exp.config_for(budget).max_steps)
+    quick = exp.config_for("quick", recipe="recommended")
+    paper = exp.config_for("paper", recipe="recommended")
+    assert (quick.recipe, quick.explore_sigma, quick.explore_samples) == ("recommended", 0.3, 4)
+    assert quick.max_steps == 24_000
+    assert (paper.recipe, paper.explore_sigma, paper.explore_samples, paper.max_steps) == (
+        "recommended", 0.3, 1, exp.config_for("paper").max_steps)
     assert exp.config_for("quick", recipe="recommended", explore_sigma=1.0).explore_sigma == 1.0
     with pytest.raises(ValueError, match=r"unknown recipe 'fast'.*--recipe"):
         exp.config_for("quick", recipe="fast")

@@ -188,9 +188,13 @@ BUDGETS: dict[str, dict[str, Any]] = {
 # Beyond the paper (README, Inverted pendulum, --explore-sigma): the critic scores the planned
 # torques plus N(0, 0.3^2) noise; the chosen network of seeds 0-5 was then 0.5-3.2% behind
 # planner25 at the quick budget, against 3.7-57.6% without (docs/results/pendulum-explore/, 2026-12-13).
+# Quick: the best of 4 noise draws per network (--explore-samples 4) in 24k steps, the same
+# time as one draw in 40k: chosen -136.91 on average over seeds 0-5, against -138.70 with one
+# draw, better on every seed (docs/results/pendulum-explore-k/, 2026-12-18).
 RECIPES: Recipes = {
     "paper": {"paper": {}, "quick": {}},
-    "recommended": {"paper": {"explore_sigma": 0.3}, "quick": {"explore_sigma": 0.3}},
+    "recommended": {"paper": {"explore_sigma": 0.3},
+                    "quick": {"explore_sigma": 0.3, "explore_samples": 4, "max_steps": 24_000}},
 }
 
 
