@@ -92,7 +92,8 @@ class CollaborativeTrainer:
             ``seed``), and Eq. 2-3 build their targets from those scored outputs, so the
             ranking still compares distinct outputs once the networks agree.
         explore_samples: beyond the paper, with ``explore_sigma > 0``: each network's output
-            gets this many independent noise draws, the critic scores all of them, and the
+            gets this many independent noise draws, the critic scores all of them in one call
+            (``y: [K * N, B, out]``, so a critic must not assume N rows), and the
             best-scoring draw stands for the network in Eq. 1-3 (a one-step local search
             around every network; 1 = one draw, the plain noise).
     """
