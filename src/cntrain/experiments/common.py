@@ -4,7 +4,7 @@ Every experiment writes the same layout into its ``--out`` folder:
 
 * ``results.json`` -- ``{"experiment", "budget", "metric", "unit", "rows": {name:
   {"mean", "std", ...}}, "paper": {...}, "wall_s", "config", "machine"}`` (``machine``:
-  :func:`machine`, since the same seed's floats differ between CPUs);
+  :func:`machine`: floats may differ between CPUs and thread counts);
 * ``table.md`` -- our numbers beside the paper's;
 * ``config.json`` -- the full configuration of the run;
 * plots (PNG), ``checkpoints/`` and TensorBoard logs under ``tb/``.
@@ -114,8 +114,9 @@ def to_jsonable(obj: Any) -> Any:
 
 def machine() -> dict[str, Any]:
     """Where a run's numbers were made: the CPU, the SIMD level torch's kernels dispatch to
-    (e.g. AVX2, AVX512), threads and versions.  The same seed gives other floats on a CPU
-    with another SIMD level, and training runs then diverge (the pendulum's recipe-s0 run)."""
+    (e.g. AVX2, AVX512), threads and versions.  Kernels for another SIMD level or thread count
+    may round differently, and a training run that ranks on those floats then goes elsewhere;
+    recorded so that a run that does not repeat can be traced (README, pendulum)."""
     import platform
 
     import numpy
