@@ -157,6 +157,14 @@ def test_one_explore_sample_is_the_plain_noise_and_more_still_learn(tmp_path: Pa
     one = make(explore_sigma=0.05).fit(sampler, max_steps=200, **fit)
     also_one = make(explore_sigma=0.05, explore_samples=1).fit(sampler, max_steps=200, **fit)
     assert one.history.train_loss == also_one.history.train_loss
+    t = make(explore_sigma=0.05)  # one draw: the arithmetic of the noise before explore_samples
+    x = sampler(64, torch.Generator().manual_seed(1))
+    y = t.ensemble(x).detach()
+    state = t.gen.get_state()
+    scored, scores, _ = t._explore(x, y)
+    t.gen.set_state(state)
+    assert torch.equal(scored, y + 0.05 * torch.randn(y.shape, generator=t.gen))
+    assert torch.equal(scores, critic(x, scored))
     four = make(explore_sigma=0.05, explore_samples=4)
     result = four.fit(sampler, max_steps=1500, **fit)
     assert all(mae(net) < 0.1 for net in result.networks)

@@ -3,7 +3,7 @@ import json
 import pytest
 
 from cntrain.experiments import common, griewank
-from cntrain.experiments.common import preset, recipe_check
+from cntrain.experiments.common import explore_checks, preset, recipe_check
 
 
 def test_an_experiment_without_recipes_refuses_one() -> None:
@@ -24,3 +24,11 @@ def test_machine_names_the_cpu_its_simd_level_and_versions() -> None:
     assert info["cpu_capability"] == torch.backends.cpu.get_cpu_capability() and info["cpu"]
     assert info["torch"] == torch.__version__ and info["torch_threads"] >= 1
     json.dumps(info)  # plain data: it goes into results.json
+
+
+def test_explore_checks_need_noise_for_more_than_one_draw() -> None:
+    assert all(ok for ok, _ in explore_checks(0.0, 1)) and all(ok for ok, _ in explore_checks(0.3, 4))
+    for sigma, samples, flag in [(-0.1, 1, "--explore-sigma"), (0.0, 2, "--explore-samples"),
+                                 (0.3, 0, "--explore-samples")]:
+        failed = [msg for ok, msg in explore_checks(sigma, samples) if not ok]
+        assert len(failed) == 1 and failed[0].startswith(flag)

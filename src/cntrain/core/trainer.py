@@ -212,9 +212,6 @@ class CollaborativeTrainer:
         k, n = self.explore_samples, self.n
         noise = torch.randn((k, *y.shape), generator=self.gen, dtype=y.dtype).to(y.device)
         draws = y.unsqueeze(0) + self.explore_sigma * noise  # [K, N, B, out]
-        if k == 1:
-            scores, n_bad = call_critic(self.critic, x, draws[0], self.nonfinite)
-            return draws[0], scores, n_bad
         flat, n_bad = call_critic(self.critic, x, draws.flatten(0, 1), self.nonfinite)  # [K * N, B]
         all_scores = flat.view(k, n, -1)  # [K, N, B]
         scores, best = all_scores.max(dim=0)  # [N, B]; ties: the first draw

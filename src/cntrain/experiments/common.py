@@ -30,7 +30,8 @@ from ..core.checkpoint import atomic_write_text
 
 __all__ = ["preset", "check_config", "prepare_out", "to_jsonable", "write_json", "aggregate_seeds",
            "markdown_table", "plot_curves", "neg_log_error", "RunOptions", "TrainingFields",
-           "training_checks", "require", "output_folder", "Recipe", "Recipes", "recipe_check"]
+           "training_checks", "require", "output_folder", "Recipe", "Recipes", "recipe_check",
+           "explore_checks", "machine"]
 
 
 Recipe = Literal["paper", "recommended"]  # paper: the paper's design; recommended: beyond it (README)
@@ -56,6 +57,14 @@ def preset(cls: type[Any], budgets: Mapping[str, Mapping[str, Any]], budget: str
 def recipe_check(recipe: str, recipes: Recipes) -> tuple[bool, str]:
     """``(ok, message)``: ``recipe`` names one of ``recipes`` (for a config built without :func:`preset`)."""
     return recipe in recipes, f"--recipe must be {'|'.join(recipes)}"
+
+
+def explore_checks(sigma: float, samples: int) -> list[tuple[bool, str]]:
+    """``(ok, message)`` checks of ``--explore-sigma`` and ``--explore-samples`` (the trainer's
+    ``explore_sigma`` / ``explore_samples``), for every experiment that offers them."""
+    return [(sigma >= 0, "--explore-sigma must be >= 0 (0: off)"),
+            (samples >= 1 and (samples == 1 or sigma > 0),
+             "--explore-samples must be >= 1, and > 1 only with --explore-sigma > 0")]
 
 
 def check_config(cfg: Any, budgets: Mapping[str, Any], extra: Sequence[tuple[bool, str]] = ()) -> None:

@@ -31,7 +31,17 @@ from ..baselines.pendulum_control import CEMPlanner, DPController
 from ..core.checkpoint import FORMAT, VERSION, atomic_save, atomic_write_text, load
 from ..core.trainer import CollaborativeTrainer
 from ..tasks import pendulum as task
-from .common import Recipe, Recipes, machine, plot_curves, prepare_out, preset, recipe_check, write_json
+from .common import (
+    Recipe,
+    Recipes,
+    explore_checks,
+    machine,
+    plot_curves,
+    prepare_out,
+    preset,
+    recipe_check,
+    write_json,
+)
 
 __all__ = ["PendulumConfig", "PAPER_100", "PAPER_10K", "METHODS", "RECIPES", "config_for", "run",
            "fit_selecting_by_episodes", "cnt_schedule_steps"]
@@ -247,9 +257,7 @@ def validate(cfg: PendulumConfig) -> None:
         (cfg.terminal_policy is None or cfg.terminal_policy.is_file(),
          f"--terminal-policy {cfg.terminal_policy}: no such file (a policy.pt of an earlier pendulum run)"),
         (cfg.rank_on in ("torques", "raw"), "--rank-on must be torques or raw"),
-        (cfg.explore_sigma >= 0, "--explore-sigma must be >= 0 (0: off)"),
-        (cfg.explore_samples >= 1 and (cfg.explore_samples == 1 or cfg.explore_sigma > 0),
-         "--explore-samples must be >= 1, and > 1 only with --explore-sigma > 0"),
+        *explore_checks(cfg.explore_sigma, cfg.explore_samples),
         (cfg.select_by in ("episodes", "critic"), "--select-by must be episodes or critic"),
         (cfg.n_val_episodes >= 1, "--n-val-episodes must be >= 1"),
         (cfg.schedule_steps is None or cfg.schedule_steps >= 1, "--schedule-steps must be >= 1"),
