@@ -18,5 +18,25 @@ def test_lower_median_counts_unreached_targets_as_slowest() -> None:
 def test_bad_arguments_fail_before_any_work() -> None:
     with pytest.raises(ValueError, match="at least one training seed"):
         bench_pendulum(seeds=())
-    with pytest.raises(ValueError, match="explore_sigma"):
+    with pytest.raises(ValueError, match="explore-sigma"):
         bench_pendulum(explore_sigma=-0.1)
+    with pytest.raises(ValueError, match="explore-samples"):
+        bench_pendulum(explore_samples=4)  # draws without noise
+
+
+def test_cnt_timing_trains_with_the_requested_noise_draws(monkeypatch: pytest.MonkeyPatch) -> None:
+    import cntrain.bench_pendulum as bench
+
+    seen: dict[str, object] = {}
+
+    class Stop(Exception):
+        pass
+
+    def trainer(*args: object, **kwargs: object) -> None:
+        seen.update(kwargs)
+        raise Stop
+
+    monkeypatch.setattr(bench, "CollaborativeTrainer", trainer)
+    with pytest.raises(Stop):
+        bench._cnt_time(-150.0, 10_000, seed=3, explore_sigma=0.3, explore_samples=4)
+    assert seen["explore_sigma"] == 0.3 and seen["explore_samples"] == 4 and seen["seed"] == 3

@@ -22,6 +22,7 @@ import numpy as np
 import torch
 
 from .core.trainer import CollaborativeTrainer
+from .experiments.common import explore_checks
 from .experiments.pendulum import cnt_schedule_steps, config_for, fit_selecting_by_episodes
 from .tasks import pendulum as task
 
@@ -52,17 +53,19 @@ def _mean100(planner: task.Planner, apply: int, eval_seed: int) -> float:
     return float(task.run_episodes(planner, range(eval_seed, eval_seed + 100), apply=apply)[0].mean())
 
 
-def _cnt_time(target: float, eval_seed: int, seed: int, explore_sigma: float = 0.0
+def _cnt_time(target: float, eval_seed: int, seed: int, explore_sigma: float = 0.0, explore_samples: int = 1
               ) -> tuple[float | None, list[list[float]]]:
     """The quick-budget recipe with its episode-based selection (``select_by="episodes"``):
     after every selection chunk the network chosen so far is scored in the real env.  The
-    clock counts training and that selection, not the real-env scoring.  ``explore_sigma``:
-    the trainer's exploration noise (beyond the paper; 0 = the recipe as published here)."""
-    cfg = config_for("quick", seed=seed, explore_sigma=explore_sigma)
+    clock counts training and that selection, not the real-env scoring.  ``explore_sigma`` /
+    ``explore_samples``: the trainer's exploration noise and its draws per network (beyond the
+    paper; 0 / 1 = the recipe as published here)."""
+    cfg = config_for("quick", seed=seed, explore_sigma=explore_sigma, explore_samples=explore_samples)
     trainer = CollaborativeTrainer(
         lambda: task.make_policy(cfg.hidden, cfg.horizon), task.make_critic(), lr=cfg.lr,
         batch_size=cfg.batch_size, seed=cfg.seed, lr_schedule=cfg.lr_schedule, lr_final=cfg.lr_final,
         schedule_steps=cnt_schedule_steps(cfg), quiet=True, explore_sigma=cfg.explore_sigma,
+        explore_samples=cfg.explore_samples,
     )
     x_val = task.sample_states(cfg.n_val, torch.Generator().manual_seed(1_000_003 + cfg.seed))
     trace: list[list[float]] = []
@@ -114,15 +117,18 @@ def bench_pendulum(
     ddpg_every: int = 1000,
     seeds: tuple[int, ...] = (0,),
     explore_sigma: float = 0.0,
+    explore_samples: int = 1,
 ) -> dict[str, Any]:
     """One JSON-able dict with the keys of issue 4, section 5, plus the traces.
-    ``explore_sigma``: CNT's exploration noise (N m; beyond the paper, 0 = off)."""
+    ``explore_sigma``: CNT's exploration noise (N m; beyond the paper, 0 = off);
+    ``explore_samples``: its draws per network, the best scored standing for it (1 = one draw)."""
     if not seeds:
         raise ValueError("bench_pendulum needs at least one training seed")
-    if explore_sigma < 0:
-        raise ValueError(f"explore_sigma must be >= 0 (0: off), got {explore_sigma!r}")
+    for ok, message in explore_checks(explore_sigma, explore_samples):
+        if not ok:
+            raise ValueError(f"{message}, got {explore_sigma!r} / {explore_samples!r}")
     batched, gym_rate = _throughput(seconds)
-    cnt = [_cnt_time(target, eval_seed, s, explore_sigma) for s in seeds]
+    cnt = [_cnt_time(target, eval_seed, s, explore_sigma, explore_samples) for s in seeds]
     ddpg = [_ddpg_time(target, eval_seed, ddpg_every, s) for s in seeds]
     return {
         "batched_steps_per_s": batched,
@@ -133,6 +139,7 @@ def bench_pendulum(
         "target": target,
         "seeds": list(seeds),
         "cnt_explore_sigma": explore_sigma,
+        "cnt_explore_samples": explore_samples,
         "cnt_time_to_150_s_by_seed": [t for t, _ in cnt],
         "ddpg_time_to_150_s_by_seed": [t for t, _ in ddpg],
         "torch_threads": torch.get_num_threads(),

@@ -168,11 +168,14 @@ def _bench_pendulum(args: list[str]) -> int:
                    help="training seeds for CNT and DDPG (several: the times are their lower median)")
     p.add_argument("--explore-sigma", type=float, default=0.0,
                    help="CNT's exploration noise in N m (beyond the paper; 0: off)")
+    p.add_argument("--explore-samples", type=int, default=1,
+                   help="with --explore-sigma: noise draws per network, the best scored stands for it")
     ns = p.parse_args(args)
     if ns.seconds <= 0:
         raise ValueError("--seconds must be > 0")
     print(json.dumps(bench_pendulum(ns.target, ns.eval_seed, ns.seconds, seeds=tuple(ns.seeds),
-                                    explore_sigma=ns.explore_sigma), indent=2))
+                                    explore_sigma=ns.explore_sigma, explore_samples=ns.explore_samples),
+                     indent=2))
     return 0
 
 

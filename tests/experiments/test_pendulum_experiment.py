@@ -70,6 +70,7 @@ def test_same_seed_same_rows(tmp_path: Path) -> None:
         ({"terminal_value": "learned", "terminal_policy": Path("no/such/policy.pt")}, "no such file"),
         ({"terminal_policy": Path("policy.pt")}, "needs --terminal-policy"),
         ({"terminal_weight": 0.0}, "terminal-weight"),
+        ({"terminal_value": "energy", "terminal_policy": Path("policy.pt")}, "needs --terminal-policy"),
         ({"init_from": Path("no/such/cnt.pt")}, "init-from"),
         ({"restarts": 0}, "restarts"),
         ({"explore_sigma": -0.1}, "explore-sigma"),
@@ -88,6 +89,15 @@ def test_terminal_value_and_raw_ranking_options_run(tmp_path: Path) -> None:
     doc = exp.run(exp.config_for("quick", out=tmp_path / "t", terminal_value="dp", rank_on="raw", **kw))
     assert doc["train_wall_s"]["dp"] > 0 and "dp" not in doc["rows"]  # built for the critic, not scored
     assert all(doc["rows"][k]["mean"] < 0 for k in ("theta1", "oracle"))
+
+
+def test_energy_terminal_value_trains_cnt_and_oracle(tmp_path: Path) -> None:
+    kw = {**TINY, "episodes": (3,), "methods": ("cnt", "oracle")}
+    energy = {"terminal_value": "energy", "terminal_weight": 3.0}
+    doc = exp.run(exp.config_for("quick", out=tmp_path / "e", **energy, **kw))
+    plain = exp.run(exp.config_for("quick", out=tmp_path / "p", **kw))
+    assert json.loads((tmp_path / "e" / "config.json").read_text())["terminal_value"] == "energy"
+    assert doc["rows"]["theta1"] != plain["rows"]["theta1"]  # the critic the networks were ranked by changed
 
 
 @pytest.mark.parametrize("kind", ["rollout", "learned"])
@@ -204,8 +214,10 @@ def test_recipe_recommended_adds_the_exploration_noise_and_later_flags_win() -> 
     paper = exp.config_for("paper", recipe="recommended")
     assert (quick.recipe, quick.explore_sigma, quick.explore_samples) == ("recommended", 0.3, 4)
     assert quick.max_steps == 24_000
+    assert (quick.terminal_value, quick.terminal_weight) == ("energy", 100.0)
     assert (paper.recipe, paper.explore_sigma, paper.explore_samples, paper.max_steps) == (
         "recommended", 0.3, 1, exp.config_for("paper").max_steps)
+    assert (paper.terminal_value, plain.terminal_value) == ("none", "none")  # the paper's 25-step critic
     assert exp.config_for("quick", recipe="recommended", explore_sigma=1.0).explore_sigma == 1.0
     with pytest.raises(ValueError, match=r"unknown recipe 'fast'.*--recipe"):
         exp.config_for("quick", recipe="fast")

@@ -191,3 +191,35 @@ def test_fit_value_learns_the_rollout_returns() -> None:
     assert report["heldout_rmse"] < 0.8 * report["target_std"]  # a constant would give the std
     th, thdot = torch.zeros(2, 3), torch.zeros(2, 3)
     assert value(th, thdot).shape == (2, 3)
+
+
+def test_energy_and_its_deficit_value_hand_values() -> None:
+    th = torch.tensor([0.0, math.pi, math.pi / 2, math.pi, -math.pi / 3])
+    thdot = torch.tensor([0.0, 0.0, 0.0, 8.0, 2.0])
+    # E = thdot^2 / 2 + 15 (cos th - 1): upright rest 0, hanging rest -30, level -15, 32 - 30, 2 - 7.5
+    want = torch.tensor([0.0, -30.0, -15.0, 2.0, -5.5])
+    torch.testing.assert_close(pend.energy(th, thdot), want, atol=1e-5, rtol=0)
+    value = pend.energy_deficit_value()(th.view(1, 5), thdot.view(1, 5))  # any leading shape
+    torch.testing.assert_close(value, torch.tensor([[0.0, -30.0, -15.0, 0.0, -5.5]]), atol=1e-5, rtol=0)
+
+
+def test_energy_is_nearly_conserved_unforced_and_pumped_by_torque_along_the_swing() -> None:
+    th, thdot = torch.tensor([2.0, -1.0]), torch.tensor([0.5, -1.5])  # slow swings: no speed clipping
+    e0, drift = pend.energy(th, thdot), torch.zeros(2)
+    for _ in range(200):  # semi-implicit Euler: the error oscillates, it does not grow
+        th, thdot, _ = pend.step(th, thdot, torch.zeros(2))
+        drift = torch.maximum(drift, (pend.energy(th, thdot) - e0).abs())
+    assert drift.max() < 3.0  # a tenth of the hanging-rest energy (-30)
+    th, thdot = torch.tensor([math.pi]), torch.tensor([0.5])
+    for _ in range(20):  # 2 N m along the swing: E rises by the work done
+        th, thdot, _ = pend.step(th, thdot, 2.0 * torch.sign(thdot))
+    assert float(pend.energy(th, thdot)) > -30.0 + 6.0  # twice the unforced error bound
+
+
+def test_critic_adds_the_terminal_value_of_the_end_state() -> None:
+    x = pend.state_to_obs(torch.tensor([3.0, -2.0]), torch.tensor([0.0, 1.0]))  # [B=2, 3]
+    y = torch.rand(3, 2, 25) * 4 - 2  # [N=3, B, H]
+    plain = pend.make_critic()(x, y)
+    total, th, thdot = pend.rollout(x, y)
+    shaped = pend.make_critic(terminal=pend.energy_deficit_value())(x, y)
+    torch.testing.assert_close(shaped, plain - (-pend.energy(th, thdot)).clamp(min=0))

@@ -1,5 +1,6 @@
-"""Per-seed table of the `--explore-samples` runs in this folder (chosen network, 100 real episodes
-from reset(seed=10000..10099); 10,000 episodes where the run scored them).
+"""Per-seed table of the `--explore-samples` runs in this folder and the `--terminal-value energy`
+runs in `../pendulum-energy/` (chosen network, 100 real episodes from reset(seed=10000..10099);
+10,000 episodes where the run scored them).
 
     python docs/results/pendulum-explore-k/summary.py
 """
@@ -13,13 +14,20 @@ HERE = Path(__file__).parent
 DDPG = -133.39  # README, pendulum table: 100 episodes, the same states
 QUICK, PAPER = -135.89, -137.15  # planner25 of the quick and the paper run (README)
 
-VARIANTS = [  # (folder prefix, label, planner25 of that budget)
-    ("k1", "K = 1 (`--explore-sigma 0.3` alone), 40k steps", QUICK),
-    ("k4", "K = 4, 40k steps", QUICK),
-    ("k4m24", "K = 4, 24k steps", QUICK),
-    ("k8", "K = 8, 40k steps", QUICK),
-    ("pp1", "paper budget (60k), K = 1", PAPER),
-    ("pp4", "paper budget (60k), K = 4", PAPER),
+ENERGY = HERE.parent / "pendulum-energy"
+VARIANTS = [  # (folder, run prefix, label, planner25 of that budget)
+    (HERE, "k1", "K = 1 (`--explore-sigma 0.3` alone), 40k steps", QUICK),
+    (HERE, "k4", "K = 4, 40k steps", QUICK),
+    (HERE, "k4m24", "K = 4, 24k steps", QUICK),
+    (HERE, "k8", "K = 8, 40k steps", QUICK),
+    (HERE, "pp1", "paper budget (60k), K = 1", PAPER),
+    (HERE, "pp4", "paper budget (60k), K = 4", PAPER),
+    (ENERGY, "e1", "K = 4 in 24k + `--terminal-value energy --terminal-weight 1`", QUICK),
+    (ENERGY, "e3", "K = 4 in 24k + `--terminal-value energy --terminal-weight 3`", QUICK),
+    (ENERGY, "e10", "K = 4 in 24k + `--terminal-value energy --terminal-weight 10`", QUICK),
+    (ENERGY, "e30", "K = 4 in 24k + `--terminal-value energy --terminal-weight 30`", QUICK),
+    (ENERGY, "e100", "K = 4 in 24k + `--terminal-value energy --terminal-weight 100` (the recipe)", QUICK),
+    (ENERGY, "e300", "K = 4 in 24k + `--terminal-value energy --terminal-weight 300`", QUICK),
 ]
 
 
@@ -35,11 +43,11 @@ def row(folder: Path) -> tuple[float, str, float | None, float]:
 
 
 def main() -> None:
-    for prefix, label, planner in VARIANTS:
-        runs = sorted(HERE.glob(f"{prefix}-s*"), key=lambda p: int(p.name.rsplit("-s", 1)[1]))
+    for folder_of_runs, prefix, label, planner in VARIANTS:
+        runs = sorted(folder_of_runs.glob(f"{prefix}-s*"), key=lambda p: int(p.name.rsplit("-s", 1)[1]))
         if not runs:
             continue
-        print(f"\n{label} (`{prefix}-sN/`)\n")
+        print(f"\n{label} (`{folder_of_runs.name}/{prefix}-sN/`)\n")
         print("| seed | chosen, 100 episodes | all three | chosen, 10,000 episodes | CNT training (s) |")
         print("|---|---|---|---|---|")
         means = []

@@ -62,6 +62,8 @@ class CEM:
 
 
 plain = pendulum.make_critic()
+
+
 def swing_up(theta: np.ndarray) -> tuple[int, int]:
     """(first step with |th| < 0.3, reversals of the swing before it) of one episode's th(t)."""
     near = np.nonzero(np.abs(np.angle(np.exp(1j * theta))) < 0.3)[0]
@@ -70,23 +72,29 @@ def swing_up(theta: np.ndarray) -> tuple[int, int]:
     return top, int(np.sum(np.diff(np.sign(speed)) != 0))
 
 
-rd, thd = pendulum.run_episodes(DPController(), SEEDS, apply=1, record_theta=True)
-rp, thp = pendulum.run_episodes(CEM(plain), SEEDS, record_theta=True)
-gap = rp - rd
-order = np.argsort(gap)
-print(f"1. DP {rd.mean():.2f}, planner25 {rp.mean():.2f}, gap {gap.mean():.2f} per episode")
-for k in (5, 10, 20):
-    print(f"   worst {k} episodes hold {gap[order[:k]].sum() / gap.sum():.0%} of the gap")
-print("   the 10 worst: episode, planner25, DP, th0; step at the top (|th| < 0.3) and swing reversals"
-      " before it, planner25 / DP")
-for i in order[:10]:
-    (tp, sp), (td, sd) = swing_up(thp[i]), swing_up(thd[i])
-    print(f"   {SEEDS[i]} {rp[i]:8.2f} {rd[i]:8.2f} {thd[i, 0]:+.2f}  top {tp} / {td}, reversals {sp} / {sd}")
-print("2. energy terminal value (kind:w): mean over 100")
-for kind, w in [("abs", 1.0), ("abs", 3.0), ("abs", 10.0), ("deficit", 3.0), ("sq", 3.0)]:
-    r, _ = pendulum.run_episodes(CEM(pendulum.make_critic(terminal=TERMINALS[kind](w))), SEEDS)
-    print(f"   {kind}:{w:g} {r.mean():.2f}")
-print("3. action repeat (H x rep, apply): mean over 100")
-for h, rep, apply in [(25, 2, 5), (25, 2, 10), (20, 3, 5)]:
-    r, _ = pendulum.run_episodes(CEM(plain, h, rep), SEEDS, apply=apply)
-    print(f"   {h} x {rep}, apply {apply}: {r.mean():.2f}")
+def main() -> None:
+    rd, thd = pendulum.run_episodes(DPController(), SEEDS, apply=1, record_theta=True)
+    rp, thp = pendulum.run_episodes(CEM(plain), SEEDS, record_theta=True)
+    gap = rp - rd
+    order = np.argsort(gap)
+    print(f"1. DP {rd.mean():.2f}, planner25 {rp.mean():.2f}, gap {gap.mean():.2f} per episode")
+    for k in (5, 10, 20):
+        print(f"   worst {k} episodes hold {gap[order[:k]].sum() / gap.sum():.0%} of the gap")
+    print("   the 10 worst: episode, planner25, DP, th0; step at the top (|th| < 0.3) and swing reversals"
+          " before it, planner25 / DP")
+    for i in order[:10]:
+        (tp, sp), (td, sd) = swing_up(thp[i]), swing_up(thd[i])
+        print(f"   {SEEDS[i]} {rp[i]:8.2f} {rd[i]:8.2f} {thd[i, 0]:+.2f}  "
+              f"top {tp} / {td}, reversals {sp} / {sd}")
+    print("2. energy terminal value (kind:w): mean over 100")
+    for kind, w in [("abs", 1.0), ("abs", 3.0), ("abs", 10.0), ("deficit", 3.0), ("sq", 3.0)]:
+        r, _ = pendulum.run_episodes(CEM(pendulum.make_critic(terminal=TERMINALS[kind](w))), SEEDS)
+        print(f"   {kind}:{w:g} {r.mean():.2f}")
+    print("3. action repeat (H x rep, apply): mean over 100")
+    for h, rep, apply in [(25, 2, 5), (25, 2, 10), (20, 3, 5)]:
+        r, _ = pendulum.run_episodes(CEM(plain, h, rep), SEEDS, apply=apply)
+        print(f"   {h} x {rep}, apply {apply}: {r.mean():.2f}")
+
+
+if __name__ == "__main__":
+    main()

@@ -149,12 +149,13 @@ class PendulumConfig:
     (episodes), or at its best mean 25-step validation critic (critic; the trainer's default)."""
     n_val_episodes: int = 500
     """Simulated validation episodes for select_by=episodes (reset-like states, validation seed)."""
-    terminal_value: Literal["none", "dp", "rollout", "learned"] = "none"
+    terminal_value: Literal["none", "dp", "rollout", "learned", "energy"] = "none"
     """Beyond the paper: add a terminal value to the critic; dp = the DP grid's optimal value with
     terminal_steps_to_go steps left (model-based, needs the 2-D state grid); rollout = the return
     of the terminal_policy network flown closed loop (re-planning every apply steps) for
     terminal_steps_to_go more steps from where the plan ends; learned = a smooth MLP fitted to
-    those rollout returns (tasks.pendulum.fit_value)."""
+    those rollout returns (tasks.pendulum.fit_value); energy = minus the end state's energy
+    deficit, -max(0, -E) (tasks.pendulum.energy_deficit_value; hand-made, no model grid)."""
     terminal_policy: Path | None = None
     """With terminal_value rollout or learned: a policy.pt (or cnt.pt) of an earlier pendulum run
     whose kept network is the base controller."""
@@ -200,11 +201,15 @@ BUDGETS: dict[str, dict[str, Any]] = {
 # planner25 at the quick budget, against 3.7-57.6% without (docs/results/pendulum-explore/, 2026-12-13).
 # Quick: the best of 4 noise draws per network (--explore-samples 4) in 24k steps, the same
 # time as one draw in 40k: chosen -136.91 on average over seeds 0-5, against -138.70 with one
-# draw, better on every seed (docs/results/pendulum-explore-k/, 2026-12-18).
+# draw, better on every seed (docs/results/pendulum-explore-k/, 2026-12-18); and the critic
+# charges each plan 100 x the energy its end state lacks to reach the top (--terminal-value energy):
+# chosen -133.60 on average over the same seeds, better on every one by 2.0-6.1, in the same time
+# (docs/results/pendulum-energy/, 2026-12-18).
 RECIPES: Recipes = {
     "paper": {"paper": {}, "quick": {}},
     "recommended": {"paper": {"explore_sigma": 0.3},
-                    "quick": {"explore_sigma": 0.3, "explore_samples": 4, "max_steps": 24_000}},
+                    "quick": {"explore_sigma": 0.3, "explore_samples": 4, "max_steps": 24_000,
+                              "terminal_value": "energy", "terminal_weight": 100.0}},
 }
 
 
@@ -245,8 +250,8 @@ def validate(cfg: PendulumConfig) -> None:
             "planner population > 1, iterations >= 1",
         ),
         (len(cfg.dp_grid) == 3 and min(cfg.dp_grid) >= 3, "--dp-grid needs three sizes >= 3"),
-        (cfg.terminal_value in ("none", "dp", "rollout", "learned"),
-         "--terminal-value must be none, dp, rollout or learned"),
+        (cfg.terminal_value in ("none", "dp", "rollout", "learned", "energy"),
+         "--terminal-value must be none, dp, rollout, learned or energy"),
         ((cfg.terminal_value in ("rollout", "learned")) == (cfg.terminal_policy is not None),
          "--terminal-value rollout|learned needs --terminal-policy CK (and --terminal-policy one of them)"),
         (cfg.terminal_value not in ("rollout", "learned") or cfg.terminal_steps_to_go % cfg.apply == 0,
@@ -313,6 +318,8 @@ def _train(cfg: PendulumConfig, out: Path, dp: DPController | None) -> dict[str,
         else:
             terminal, got_fit = task.fit_value(base, cfg.terminal_steps_to_go, cfg.apply, seed=cfg.seed)
             write_json(out / "terminal_value_fit.json", got_fit)
+    if cfg.terminal_value == "energy":
+        terminal = task.energy_deficit_value()
     if terminal is not None and cfg.terminal_weight != 1.0:
         value, weight = terminal, cfg.terminal_weight
         terminal = lambda th, thdot: weight * value(th, thdot)  # noqa: E731

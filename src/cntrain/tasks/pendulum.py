@@ -27,7 +27,8 @@ import torch
 from torch import Tensor
 
 __all__ = ["PendulumDynamics", "angle_normalize", "obs_to_state", "state_to_obs", "step", "rollout",
-           "rollout_loop", "make_critic", "rollout_value", "fit_value", "sample_states", "Planner",
+           "rollout_loop", "make_critic", "energy", "energy_deficit_value", "rollout_value", "fit_value",
+           "sample_states", "Planner",
            "run_episodes", "network_planner", "summarize", "make_policy", "bound_torques", "reset_states",
            "simulate_episodes", "visited_states"]
 
@@ -173,6 +174,26 @@ def make_critic(
         return total if terminal is None else total + terminal(th, thdot).to(total.dtype)
 
     return pendulum_return
+
+
+def energy(th: Tensor, thdot: Tensor, dyn: PendulumDynamics = PendulumDynamics()) -> Tensor:
+    """The unforced pendulum's conserved energy per unit inertia, ``[...] -> [...]``:
+    ``E = thdot^2 / 2 + 3 g / (2 l) (cos th - 1)`` (the dynamics' ``thdot' = 3 g / (2 l) sin th``
+    conserves it), 0 upright at rest, ``-3 g / l`` (-30) hanging at rest."""
+    return 0.5 * thdot.square() + 1.5 * dyn.g / dyn.length * (torch.cos(th) - 1.0)
+
+
+def energy_deficit_value(dyn: PendulumDynamics = PendulumDynamics()) -> Callable[[Tensor, Tensor], Tensor]:
+    """A hand-made terminal value for :func:`make_critic` (beyond the paper):
+    ``-max(0, -E)`` of the state a plan ends in (:func:`energy`), so a plan that leaves the
+    pendulum short of the energy to reach the top is charged for the deficit, and one with
+    enough energy is not: ``(th [...], thdot [...]) -> [...]``.  Unlike a value grid or a
+    rollout, it is smooth in the torques (it needs no base controller), and it rewards the
+    pumping that a 25-step return alone barely sees near the bottom (README, pendulum)."""
+    def value(th: Tensor, thdot: Tensor) -> Tensor:
+        return -(-energy(th, thdot, dyn)).clamp(min=0.0)
+
+    return value
 
 
 def rollout_value(policy: torch.nn.Module, steps: int, apply: int = 5,
