@@ -216,8 +216,9 @@ def test_recipe_recommended_adds_the_exploration_noise_and_later_flags_win() -> 
     assert quick.max_steps == 24_000
     assert (quick.terminal_value, quick.terminal_weight) == ("energy", 100.0)
     assert (paper.recipe, paper.explore_sigma, paper.explore_samples, paper.max_steps) == (
-        "recommended", 0.3, 1, exp.config_for("paper").max_steps)
-    assert (paper.terminal_value, plain.terminal_value) == ("none", "none")  # the paper's 25-step critic
+        "recommended", 0.3, 4, exp.config_for("paper").max_steps)
+    assert (paper.terminal_value, paper.terminal_weight) == ("energy", 100.0)
+    assert plain.terminal_value == "none"  # the paper's recipe keeps the 25-step critic
     assert exp.config_for("quick", recipe="recommended", explore_sigma=1.0).explore_sigma == 1.0
     with pytest.raises(ValueError, match=r"unknown recipe 'fast'.*--recipe"):
         exp.config_for("quick", recipe="fast")

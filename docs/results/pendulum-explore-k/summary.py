@@ -28,6 +28,8 @@ VARIANTS = [  # (folder, run prefix, label, planner25 of that budget)
     (ENERGY, "e30", "K = 4 in 24k + `--terminal-value energy --terminal-weight 30`", QUICK),
     (ENERGY, "e100", "K = 4 in 24k + `--terminal-value energy --terminal-weight 100` (the recipe)", QUICK),
     (ENERGY, "e300", "K = 4 in 24k + `--terminal-value energy --terminal-weight 300`", QUICK),
+    (ENERGY, "k8e100", "K = 8 in 24k + `--terminal-value energy --terminal-weight 100`", QUICK),
+    (ENERGY, "p4e100", "paper budget (60k), K = 4 + `--terminal-value energy --terminal-weight 100`", PAPER),
 ]
 
 

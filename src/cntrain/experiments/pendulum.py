@@ -204,12 +204,12 @@ BUDGETS: dict[str, dict[str, Any]] = {
 # draw, better on every seed (docs/results/pendulum-explore-k/, 2026-12-18); and the critic
 # charges each plan 100 x the energy its end state lacks to reach the top (--terminal-value energy):
 # chosen -133.60 on average over the same seeds, better on every one by 2.0-6.1, in the same time
-# (docs/results/pendulum-energy/, 2026-12-18).
+# (docs/results/pendulum-energy/, 2026-12-18). Paper budget: the same draws and value over its 60k
+# steps, -133.95 on the mean of seeds 0-5 against the noise alone's -140.33 / -139.96 on seeds 0 / 1.
+_ENERGY = {"explore_sigma": 0.3, "explore_samples": 4, "terminal_value": "energy", "terminal_weight": 100.0}
 RECIPES: Recipes = {
     "paper": {"paper": {}, "quick": {}},
-    "recommended": {"paper": {"explore_sigma": 0.3},
-                    "quick": {"explore_sigma": 0.3, "explore_samples": 4, "max_steps": 24_000,
-                              "terminal_value": "energy", "terminal_weight": 100.0}},
+    "recommended": {"paper": dict(_ENERGY), "quick": {**_ENERGY, "max_steps": 24_000}},
 }
 
 
