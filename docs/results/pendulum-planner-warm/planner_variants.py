@@ -25,8 +25,7 @@ from cntrain.tasks import pendulum
 SEEDS = list(range(10000, 10100))
 
 
-def energy(th: torch.Tensor, thdot: torch.Tensor) -> torch.Tensor:
-    return 0.5 * thdot**2 + 15.0 * (torch.cos(th) - 1.0)
+energy = pendulum.energy  # E = thdot^2 / 2 + 15 (cos th - 1) for gymnasium's constants
 
 
 TERMINALS = {
