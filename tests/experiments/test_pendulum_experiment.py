@@ -1,4 +1,5 @@
 import json
+import math
 from pathlib import Path
 
 import pytest
@@ -70,6 +71,8 @@ def test_same_seed_same_rows(tmp_path: Path) -> None:
         ({"terminal_value": "learned", "terminal_policy": Path("no/such/policy.pt")}, "no such file"),
         ({"terminal_policy": Path("policy.pt")}, "needs --terminal-policy"),
         ({"terminal_weight": 0.0}, "terminal-weight"),
+        ({"energy_target": 1.0}, "only with --terminal-value energy"),
+        ({"terminal_value": "energy", "energy_target": math.nan}, "energy-target"),
         ({"terminal_value": "energy", "terminal_policy": Path("policy.pt")}, "needs --terminal-policy"),
         ({"init_from": Path("no/such/cnt.pt")}, "init-from"),
         ({"restarts": 0}, "restarts"),

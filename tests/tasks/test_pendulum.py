@@ -201,6 +201,10 @@ def test_energy_and_its_deficit_value_hand_values() -> None:
     torch.testing.assert_close(pend.energy(th, thdot), want, atol=1e-5, rtol=0)
     value = pend.energy_deficit_value()(th.view(1, 5), thdot.view(1, 5))  # any leading shape
     torch.testing.assert_close(value, torch.tensor([[0.0, -30.0, -15.0, 0.0, -5.5]]), atol=1e-5, rtol=0)
+    margin = pend.energy_deficit_value(target=3.0)(th, thdot)  # -max(0, 3 - E)
+    torch.testing.assert_close(margin, torch.tensor([-3.0, -33.0, -18.0, -1.0, -8.5]), atol=1e-5, rtol=0)
+    with pytest.raises(ValueError, match="finite"):
+        pend.energy_deficit_value(target=math.inf)
 
 
 def test_energy_is_nearly_conserved_unforced_and_pumped_by_torque_along_the_swing() -> None:

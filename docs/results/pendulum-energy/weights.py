@@ -1,7 +1,7 @@
 """Per weight W of `--terminal-value energy`: the chosen network's 100-episode mean on the evaluation
 states (reset(seed=10000..10099)) beside its validation return (500 simulated reset-like episodes of a
 validation seed, what the run itself selects by), per training seed; W = 0 is the quick recipe
-without the value (`../pendulum-explore-k/k4m24-sN/`).
+without the value (`../pendulum-explore-k/k4m24-sN/`); E* is `--energy-target` (0 where not shown).
 
     python docs/results/pendulum-energy/weights.py
 """
@@ -13,8 +13,9 @@ from pathlib import Path
 
 HERE = Path(__file__).parent
 BASE = HERE.parent / "pendulum-explore-k"
-FOLDERS = {0: (BASE, "k4m24"), 1: (HERE, "e1"), 3: (HERE, "e3"), 10: (HERE, "e10"), 30: (HERE, "e30"),
-           100: (HERE, "e100"), 300: (HERE, "e300")}
+FOLDERS = {"0": (BASE, "k4m24"), "1": (HERE, "e1"), "3": (HERE, "e3"), "10": (HERE, "e10"),
+           "30": (HERE, "e30"), "100": (HERE, "e100"), "300": (HERE, "e300"),
+           "100, E* = 1": (HERE, "et1"), "100, E* = 3": (HERE, "et3")}  # E*: --energy-target
 
 
 def chosen(folder: Path) -> tuple[float, float]:

@@ -161,6 +161,9 @@ class PendulumConfig:
     whose kept network is the base controller."""
     terminal_weight: float = 1.0
     """Factor on the terminal value in the critic (1: the plain sum of return and value)."""
+    energy_target: float = 0.0
+    """With terminal_value energy: the energy E* the plan's end state is charged for lacking,
+    -max(0, E* - E) (0: just enough to reach the top at rest; > 0 asks for a margin)."""
     init_from: Path | None = None
     """Start CNT from the networks of this checkpoint (e.g. fine-tune a 25-step policy on a new critic)."""
     terminal_steps_to_go: int = 175
@@ -257,6 +260,9 @@ def validate(cfg: PendulumConfig) -> None:
         (cfg.terminal_value not in ("rollout", "learned") or cfg.terminal_steps_to_go % cfg.apply == 0,
          "--terminal-steps-to-go must be a multiple of --apply with --terminal-value rollout|learned"),
         (cfg.terminal_weight > 0 and math.isfinite(cfg.terminal_weight), "--terminal-weight must be > 0"),
+        (math.isfinite(cfg.energy_target), "--energy-target must be a finite energy (0: the top at rest)"),
+        (cfg.energy_target == 0.0 or cfg.terminal_value == "energy",
+         "--energy-target applies only with --terminal-value energy"),
         (cfg.init_from is None or cfg.init_from.is_file(),
          f"--init-from {cfg.init_from}: no such file (an earlier pendulum run's checkpoints/cnt.pt)"),
         (cfg.terminal_policy is None or cfg.terminal_policy.is_file(),
@@ -319,7 +325,7 @@ def _train(cfg: PendulumConfig, out: Path, dp: DPController | None) -> dict[str,
             terminal, got_fit = task.fit_value(base, cfg.terminal_steps_to_go, cfg.apply, seed=cfg.seed)
             write_json(out / "terminal_value_fit.json", got_fit)
     if cfg.terminal_value == "energy":
-        terminal = task.energy_deficit_value()
+        terminal = task.energy_deficit_value(target=cfg.energy_target)
     if terminal is not None and cfg.terminal_weight != 1.0:
         value, weight = terminal, cfg.terminal_weight
         terminal = lambda th, thdot: weight * value(th, thdot)  # noqa: E731

@@ -183,15 +183,20 @@ def energy(th: Tensor, thdot: Tensor, dyn: PendulumDynamics = PendulumDynamics()
     return 0.5 * thdot.square() + 1.5 * dyn.g / dyn.length * (torch.cos(th) - 1.0)
 
 
-def energy_deficit_value(dyn: PendulumDynamics = PendulumDynamics()) -> Callable[[Tensor, Tensor], Tensor]:
+def energy_deficit_value(dyn: PendulumDynamics = PendulumDynamics(), target: float = 0.0
+                         ) -> Callable[[Tensor, Tensor], Tensor]:
     """A hand-made terminal value for :func:`make_critic` (beyond the paper):
-    ``-max(0, -E)`` of the state a plan ends in (:func:`energy`), so a plan that leaves the
-    pendulum short of the energy to reach the top is charged for the deficit, and one with
-    enough energy is not: ``(th [...], thdot [...]) -> [...]``.  Unlike a value grid or a
-    rollout, it is smooth in the torques (it needs no base controller), and it rewards the
-    pumping that a 25-step return alone barely sees near the bottom (README, pendulum)."""
+    ``-max(0, target - E)`` of the state a plan ends in (:func:`energy`), so a plan that leaves the
+    pendulum short of the energy to reach the top (``target`` 0: upright at rest; a little above 0
+    asks for a margin) is charged for the deficit, and one with enough energy is not:
+    ``(th [...], thdot [...]) -> [...]``.  Unlike a value grid or a rollout, it is smooth in the
+    torques (it needs no base controller), and it rewards the pumping that a 25-step return alone
+    barely sees near the bottom (README, pendulum)."""
+    if not math.isfinite(target):
+        raise ValueError(f"energy target must be finite, got {target}")
+
     def value(th: Tensor, thdot: Tensor) -> Tensor:
-        return -(-energy(th, thdot, dyn)).clamp(min=0.0)
+        return -(target - energy(th, thdot, dyn)).clamp(min=0.0)
 
     return value
 
