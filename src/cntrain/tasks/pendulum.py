@@ -193,7 +193,8 @@ def energy_deficit_value(dyn: PendulumDynamics = PendulumDynamics(), target: flo
     torques (it needs no base controller), and it rewards the pumping that a 25-step return alone
     barely sees near the bottom (README, pendulum)."""
     if not math.isfinite(target):
-        raise ValueError(f"energy target must be finite, got {target}")
+        raise ValueError(f"energy_deficit_value: target must be a finite energy (0: upright at rest), "
+                         f"got {target}")
 
     def value(th: Tensor, thdot: Tensor) -> Tensor:
         return -(target - energy(th, thdot, dyn)).clamp(min=0.0)
