@@ -30,6 +30,11 @@ VARIANTS = [  # (folder, run prefix, label, planner25 of that budget)
     (ENERGY, "e300", "K = 4 in 24k + `--terminal-value energy --terminal-weight 300`", QUICK),
     (ENERGY, "k8e100", "K = 8 in 24k + `--terminal-value energy --terminal-weight 100`", QUICK),
     (ENERGY, "p4e100", "paper budget (60k), K = 4 + `--terminal-value energy --terminal-weight 100`", PAPER),
+    (ENERGY, "et1", "the quick recipe + `--energy-target 1`", QUICK),
+    (ENERGY, "et3", "the quick recipe + `--energy-target 3`", QUICK),
+    (ENERGY, "w64", "the quick recipe + `--hidden 64 64 64`", QUICK),
+    (ENERGY, "visited", "the quick recipe + `--train-states visited`", QUICK),
+    (ENERGY, "reset", "the quick recipe + `--train-states reset`", QUICK),
 ]
 
 
