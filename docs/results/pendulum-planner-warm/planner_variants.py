@@ -36,17 +36,18 @@ TERMINALS = {
 
 
 class CEM:
-    """The CLI's cold CEMPlanner, with a pluggable critic and held torques."""
+    """The CLI's cold CEMPlanner, with a pluggable critic and held torques; ``mean`` starts the search
+    from that constant torque instead of 0 (with std 1 instead of 2; ../pendulum-terminal-dp/)."""
 
-    def __init__(self, critic, horizon: int = 25, rep: int = 1) -> None:
-        self.critic, self.h, self.rep = critic, horizon, rep
+    def __init__(self, critic, horizon: int = 25, rep: int = 1, mean: float = 0.0) -> None:
+        self.critic, self.h, self.rep, self.mean = critic, horizon, rep, mean
 
-    def __call__(self, obs: np.ndarray, t: int = 0) -> np.ndarray:
+    def search(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """``x: [E, 3]`` (float64) -> the best sequences found ``[E, H * rep]`` and their scores ``[E]``."""
         gen = torch.Generator().manual_seed(0)
-        x = torch.as_tensor(obs, dtype=torch.float64)
         e = x.shape[0]
-        mu = torch.zeros(e, self.h, dtype=torch.float64)
-        sigma = torch.full_like(mu, 2.0)
+        mu = torch.full((e, self.h), self.mean, dtype=torch.float64)
+        sigma = torch.full_like(mu, 2.0 if self.mean == 0 else 1.0)
         best, best_ret, rows = mu.clone(), torch.full((e,), -math.inf, dtype=torch.float64), torch.arange(e)
         for _ in range(10):
             seqs = (mu + sigma * torch.randn(400, e, self.h, generator=gen, dtype=torch.float64)).clamp(-2, 2)
@@ -57,7 +58,10 @@ class CEM:
             better = top.values[0] > best_ret
             best[better] = elite[0][better]
             best_ret = torch.where(better, top.values[0], best_ret)
-        return best.repeat_interleave(self.rep, -1).float().numpy()
+        return best.repeat_interleave(self.rep, -1), best_ret
+
+    def __call__(self, obs: np.ndarray, t: int = 0) -> np.ndarray:
+        return self.search(torch.as_tensor(obs, dtype=torch.float64))[0].float().numpy()
 
 
 plain = pendulum.make_critic()

@@ -13,35 +13,21 @@ on the same 300 x 301 x 41 grid as the `dp` row:
     OMP_NUM_THREADS=1 python cem_check.py > cem_check.txt
 """
 
+import sys
+from pathlib import Path
+
 import gymnasium as gym
 import numpy as np
 import torch
 
-from cntrain.baselines.pendulum_control import DPController
-from cntrain.tasks import pendulum
+sys.path.insert(0, str(Path(__file__).parent.parent / "pendulum-planner-warm"))
+
+from planner_variants import CEM  # noqa: E402
+
+from cntrain.baselines.pendulum_control import DPController  # noqa: E402
+from cntrain.tasks import pendulum  # noqa: E402
 
 SEEDS = range(10_000, 10_100)
-
-
-def cem_plans(critic, x: torch.Tensor, mu0: float) -> tuple[torch.Tensor, torch.Tensor]:
-    """The CLI's CEM (400 x 10, 40 elites, best sequence kept) from the constant mean ``mu0``
-    (std 2 from 0, 1 from +-2): plans ``[E, 25]`` and their critic values ``[E]``."""
-    gen = torch.Generator().manual_seed(0)
-    e = x.shape[0]
-    mu = torch.full((e, 25), mu0, dtype=torch.float64)
-    sigma = torch.full_like(mu, 2.0 if mu0 == 0 else 1.0)
-    best, rows = mu.clone(), torch.arange(e)
-    best_ret = critic(x, best[None])[0]
-    for _ in range(10):
-        seqs = (mu + sigma * torch.randn(400, e, 25, generator=gen, dtype=torch.float64)).clamp(-2, 2)
-        ret = critic(x, seqs)  # [400, E]
-        top = ret.topk(40, dim=0)
-        elite = seqs[top.indices, rows]
-        mu, sigma = elite.mean(0), elite.std(0) + 1e-3
-        better = top.values[0] > best_ret
-        best[better] = elite[0][better]
-        best_ret = torch.where(better, top.values[0], best_ret)
-    return best, best_ret
 
 
 def main() -> None:
@@ -59,8 +45,8 @@ def main() -> None:
         th, w, _ = pendulum.step(th, w, u)
     greedy = critic(x, torch.stack(plan, -1)[None])[0]
     v0 = torch.as_tensor(dp.value(obs, 0))
-    cold = cem_plans(critic, x, 0.0)[1]
-    multi = torch.stack([cold, cem_plans(critic, x, 2.0)[1], cem_plans(critic, x, -2.0)[1]]).amax(0)
+    cold = CEM(critic).search(x)[1]
+    multi = torch.stack([cold, *(CEM(critic, mean=m).search(x)[1] for m in (2.0, -2.0))]).amax(0)
     print(f"V_0 at the start states (DP): mean {v0.mean():.2f}")
     print(f"critic of the DP's greedy 25 torques: mean {greedy.mean():.2f}; "
           f"|critic - V_0| at most {(greedy - v0).abs().max():.2f}")

@@ -17,7 +17,8 @@ import torch
 
 sys.path.insert(0, str(Path(__file__).parent))
 
-from cem_check import SEEDS, cem_plans  # noqa: E402
+from cem_check import SEEDS  # noqa: E402
+from planner_variants import CEM  # noqa: E402
 
 from cntrain.baselines.pendulum_control import DPController  # noqa: E402
 from cntrain.tasks import pendulum  # noqa: E402
@@ -34,7 +35,7 @@ def main() -> None:
                 value = dp.terminal(175 if togo == "175" else max(0, 200 - t - 25))
                 critic = pendulum.make_critic(terminal=value)
                 x = torch.as_tensor(obs, dtype=torch.float64)
-                plans, rets = zip(*(cem_plans(critic, x, m) for m in starts), strict=True)
+                plans, rets = zip(*(CEM(critic, mean=m).search(x) for m in starts), strict=True)
                 k = torch.stack(rets).argmax(0)
                 return torch.stack(plans)[k, torch.arange(x.shape[0])].float().numpy()
 
