@@ -34,6 +34,6 @@ def test_pendulum_example_reaches_the_design_ceiling() -> None:
 
     The example keeps networks by the 25-step critic, a poor guide to closed-loop quality, so the
     other networks' returns swing with the seed and float rounding (measured: -156.3 / -233.3 / -161.3
-    today, -144.4 / -144.9 / -136.3 before the compiled critic; README, pendulum ablation)."""
+    today, -144.4 / -144.9 / -136.3 before the compiled critic; docs/pendulum.md, ablation)."""
     means = _load("pendulum").main(60_000)
     assert max(means) <= 0.0 and max(means) >= -168.0

@@ -125,7 +125,7 @@ def machine() -> dict[str, Any]:
     """Where a run's numbers were made: the CPU, the SIMD level torch's kernels dispatch to
     (e.g. AVX2, AVX512), threads and versions.  Kernels for another SIMD level or thread count
     may round differently, and a training run that ranks on those floats then goes elsewhere;
-    recorded so that a run that does not repeat can be traced (README, pendulum)."""
+    recorded so that a run that does not repeat can be traced (docs/pendulum.md)."""
     import platform
 
     import numpy

@@ -198,7 +198,7 @@ BUDGETS: dict[str, dict[str, Any]] = {
     "quick": {"batch_size": 128, "max_steps": 5000, "eval_every": 250, "replay_rounds": 9},
 }
 
-# Beyond the paper (README, Drum strikes): short strokes from a critic aimed early in the bin,
+# Beyond the paper (docs/drum.md): short strokes from a critic aimed early in the bin,
 # scored on the nominal and two corner plants, with exploration noise, and the best-validated
 # network kept for inference instead of a random one; measured over the same 24 seeds at
 # 10,000 steps (docs/results/drum-aim/) and at 2,500 (docs/results/drum-quick-recipe/).
@@ -305,7 +305,7 @@ def combine_plant_scores(per_plant: np.ndarray, rule: Validation, floor: float =
     after it -> ``[networks]``.  strict: the nominal cosine (the paper's metric); robust: the
     mean over the plants; worst: their minimum; floor: the nominal cosine less
     ``max(0, floor - worst corner)``, i.e. the most accurate parameters whose corners stay
-    above ``floor`` (beyond the paper: README, *Drum strikes*, *Which parameters are kept*)."""
+    above ``floor`` (beyond the paper: docs/drum.md, *Which parameters are kept*)."""
     if per_plant.ndim != 2 or (rule != "strict" and per_plant.shape[1] < 2):
         raise ValueError(f"per_plant must be [networks, plants] with corners for --validation {rule}, "
                          f"got shape {tuple(per_plant.shape)}")

@@ -97,10 +97,10 @@ class IKConfig:
     """Adam learning rate (start of the schedule) at widths up to lr_width, every learned method."""
     lr_width: int | None = 200
     """Wider than this, scale lr by lr_width / width (Adam moves a unit's output by about lr x fan-in
-    per step: at [3000]*3 a rate of 1e-3 sends CNT's outputs into saturation, README); narrower
+    per step: at [3000]*3 a rate of 1e-3 sends CNT's outputs into saturation, docs/kinematics.md); narrower
     networks keep lr; lr_final is kept, capped at the scaled rate.  None: lr at every width."""
     lr_schedule: Literal["constant", "cosine"] = "cosine"
-    """cosine decay to lr_final over max_steps (constant lets CNT hover, see the README ablation)."""
+    """cosine decay to lr_final over max_steps (constant lets CNT hover, docs/kinematics.md ablation)."""
     lr_final: float = 5e-5
     """Final learning rate of the cosine schedule."""
     max_steps: int = 200_000

@@ -108,7 +108,7 @@ class PendulumConfig:
     lr: float = 1e-3
     """Adam learning rate."""
     lr_schedule: Literal["constant", "cosine"] = "cosine"
-    """Learning-rate schedule (cosine decay to lr_final: see the README's ablation)."""
+    """Learning-rate schedule (cosine decay to lr_final: see the ablation in docs/pendulum.md)."""
     lr_final: float = 5e-5
     """Final learning rate of the cosine schedule."""
     max_steps: int = 60_000
@@ -116,7 +116,7 @@ class PendulumConfig:
     lr_horizon: Literal["chunk", "run"] = "chunk"
     """CNT's cosine horizon: chunk = the end of the current eval_every chunk of episode selection
     (each chunk sweeps down to lr_final, from peaks that shrink as training goes on; measured best,
-    see the README's ablation; with select_by=critic there are no chunks: one horizon), run = one
+    see docs/pendulum.md's ablation; with select_by=critic there are no chunks: one horizon), run = one
     cosine over schedule_steps."""
     schedule_steps: int | None = None
     """With lr_horizon=run: steps over which the cosine decays (then stays at lr_final); None: max_steps."""
@@ -199,7 +199,7 @@ BUDGETS: dict[str, dict[str, Any]] = {
 }
 
 
-# Beyond the paper (README, Inverted pendulum, --explore-sigma): the critic scores the planned
+# Beyond the paper (docs/pendulum.md, --explore-sigma): the critic scores the planned
 # torques plus N(0, 0.3^2) noise; the chosen network of seeds 0-5 was then 0.5-3.2% behind
 # planner25 at the quick budget, against 3.7-57.6% without (docs/results/pendulum-explore/, 2026-12-13).
 # Quick: the best of 4 noise draws per network (--explore-samples 4) in 24k steps, the same

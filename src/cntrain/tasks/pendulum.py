@@ -191,7 +191,7 @@ def energy_deficit_value(dyn: PendulumDynamics = PendulumDynamics(), target: flo
     asks for a margin) is charged for the deficit, and one with enough energy is not:
     ``(th [...], thdot [...]) -> [...]``.  Unlike a value grid or a rollout, it is smooth in the
     torques (it needs no base controller), and it rewards the pumping that a 25-step return alone
-    barely sees near the bottom (README, pendulum)."""
+    barely sees near the bottom (docs/pendulum.md)."""
     if not math.isfinite(target):
         raise ValueError(f"energy_deficit_value: target must be a finite energy (0: upright at rest), "
                          f"got {target}")
@@ -212,7 +212,7 @@ def rollout_value(policy: torch.nn.Module, steps: int, apply: int = 5,
     the pendulum (a rollout policy-improvement step), with no value grid to exploit.
     Measured: it makes the critic far rougher in the torques than the H-step return
     (a plan ending near the top decides which way the pendulum falls), and CNT
-    fine-tuned on it degrades (README, pendulum ablation)."""
+    fine-tuned on it degrades (docs/pendulum.md, ablation)."""
     if steps < 0 or apply < 1 or steps % apply:
         raise ValueError(f"rollout_value: steps={steps} must be >= 0 and a multiple of apply={apply}")
 
@@ -242,7 +242,7 @@ def fit_value(policy: torch.nn.Module, steps: int, apply: int = 5, n_states: int
     The rollout return is nearly a step function of the end state (the base controller
     swings up or falls back); the fitted MLP is smooth in the state, though the critic it
     makes stays rough in the torques, which reach the end state through the dynamics
-    (README, pendulum ablation).  Returns
+    (docs/pendulum.md, ablation).  Returns
     ``(terminal(th [...], thdot [...]) -> [...], fit report)``, the report holding the
     fit's RMSE on 8,192 held-out states and the rollout returns' std (both per episode return)."""
     from ..nets import mlp
