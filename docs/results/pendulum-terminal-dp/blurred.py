@@ -60,10 +60,15 @@ def main() -> int:
         args += ["--terminal-value", "dp", "--terminal-weight", "1"]
     else:
         value = blurred_terminal(pendulum_control.DPController(), 175)
-        deficit = pendulum.energy_deficit_value()
-        # the recipe multiplies this by its terminal weight, 100: deficit x 100 + blurred value x 1
-        pendulum.energy_deficit_value = lambda dyn=None: (  # type: ignore[assignment]
-            lambda th, thdot: deficit(th, thdot) + value(th, thdot).to(th.dtype) / 100.0)
+        deficit_value = pendulum.energy_deficit_value
+
+        def patched(dyn: pendulum.PendulumDynamics = pendulum.PendulumDynamics(), target: float = 0.0):
+            # the recipe multiplies this by its terminal weight, 100: deficit x 100 + blurred value x 1
+            # (target: `--energy-target`, added after these runs; the runs used 0)
+            deficit = deficit_value(dyn, target)
+            return lambda th, thdot: deficit(th, thdot) + value(th, thdot).to(th.dtype) / 100.0
+
+        pendulum.energy_deficit_value = patched  # type: ignore[assignment]
     rc = cli(args)
     patch = {"script": "docs/results/pendulum-terminal-dp/blurred.py", "mode": mode, "sigma_th_rad": sig_th,
              "sigma_thdot_rad_s": sig_w, "value": "DP grid value, 175 steps to go, Gaussian-blurred"
