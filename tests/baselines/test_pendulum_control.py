@@ -85,3 +85,15 @@ def test_warm_cem_never_returns_worse_than_continuing_its_last_plan() -> None:
     # a new episode (t = 0) forgets the last plan: the same answer as a fresh planner's
     fresh = CEMPlanner(population=4, elites=2, iterations=1, seed=1, warm_start=True)
     np.testing.assert_array_equal(warm(obs, 0), fresh(obs, 0))
+
+
+def test_dp_greedy_plan_follows_the_greedy_policy_open_loop() -> None:
+    dp = DPController(n_theta=40, n_speed=41, n_torques=5, steps=30)
+    obs = pend.sample_states(6, torch.Generator().manual_seed(5)).numpy()
+    th, w = pend.obs_to_state(torch.as_tensor(obs, dtype=torch.float64))
+    plan = dp.greedy_plan(th, w, 4, t=3)
+    assert plan.shape == (6, 4)
+    for k in range(4):  # each torque is what the controller itself picks at that step and state
+        u = torch.as_tensor(dp(pend.state_to_obs(th, w).numpy(), 3 + k)[:, 0], dtype=torch.float64)
+        torch.testing.assert_close(plan[:, k], u)
+        th, w, _ = pend.step(th, w, plan[:, k])

@@ -38,12 +38,7 @@ def main() -> None:
     obs = np.stack([gym.make("Pendulum-v1").reset(seed=s)[0] for s in SEEDS])
     x = torch.as_tensor(obs, dtype=torch.float64)
     th, w = pendulum.obs_to_state(x)
-    plan = []
-    for k in range(25):  # the DP's greedy torques, step by step on the batched model
-        u = dp.torques[dp._q(th, w, dp.values[k + 1]).argmax(-1)]
-        plan.append(u)
-        th, w, _ = pendulum.step(th, w, u)
-    greedy = critic(x, torch.stack(plan, -1)[None])[0]
+    greedy = critic(x, dp.greedy_plan(th, w, 25)[None])[0]  # the DP's greedy torques on the batched model
     v0 = torch.as_tensor(dp.value(obs, 0))
     cold = CEM(critic).search(x)[1]
     multi = torch.stack([cold, *(CEM(critic, mean=m).search(x)[1] for m in (2.0, -2.0))]).amax(0)

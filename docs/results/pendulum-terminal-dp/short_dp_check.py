@@ -30,13 +30,7 @@ def main(args: list[str]) -> None:
             pre = x.float()
             for m in list(net)[:-2]:  # up to the Tanh, Affine(2) of the output layer
                 pre = m(pre)
-        th, w = pendulum.obs_to_state(x)
-        greedy = []
-        for k in range(h):  # the DP's greedy torque at each of the H steps
-            u = dp.torques[dp._q(th, w, dp.values[k + 1]).argmax(-1)]
-            greedy.append(u)
-            th, w, _ = pendulum.step(th, w, u)
-        y_dp = torch.stack(greedy, -1)
+        y_dp = dp.greedy_plan(*pendulum.obs_to_state(x), h)  # the DP's greedy H torques
         c_net, c_dp = critic(x, y[None])[0], critic(x, y_dp[None])[0]
         gen = torch.Generator().manual_seed(1)
         draws = [critic(x, (y + 0.3 * torch.randn(y.shape, generator=gen, dtype=torch.float64))[None])[0]

@@ -154,9 +154,19 @@ class DPController:
         out: np.ndarray = self._interp(self.values[t], th, w).numpy()
         return out
 
+    def greedy_plan(self, th: Tensor, w: Tensor, horizon: int, t: int = 0) -> Tensor:
+        """The greedy torques of ``horizon`` steps from step ``t``, each taken from the state the
+        previous ones lead to on the batched model: ``th, w [E] (float64) -> [E, horizon]``
+        (an open-loop plan of the DP policy, e.g. to score it with a CNT critic)."""
+        torques = []
+        for k in range(t, t + horizon):
+            u = self.torques[self._q(th, w, self.values[min(k + 1, self.steps)]).argmax(-1)]
+            torques.append(u)
+            th, w, _ = pendulum.step(th, w, u, self.dyn)
+        return torch.stack(torques, -1)
+
     def __call__(self, obs: np.ndarray, t: int = 0) -> np.ndarray:
         """Greedy torque ``[E, 1]`` at step ``t`` of the episode."""
         th, w = pendulum.obs_to_state(torch.as_tensor(obs, dtype=torch.float64))
-        best = self._q(th, w, self.values[min(t + 1, self.steps)]).argmax(-1)
-        out: np.ndarray = self.torques[best].float().numpy()[:, None]
+        out: np.ndarray = self.greedy_plan(th, w, 1, t).float().numpy()
         return out
