@@ -117,6 +117,14 @@ def test_eval_pendulum_network_and_sb3_model(tmp_path: Path, capsys: pytest.Capt
     )
     doc = json.loads(capsys.readouterr().out)
     assert doc["episodes"] == 3 and doc["apply"] == 5 and doc["mean"] < 0
+    args = ["eval", "pendulum", "--checkpoint", str(tmp_path / "p/checkpoints/cnt.pt"), "--episodes", "3",
+            "--eval-seed", "5", "--rollout", "--rollout-candidates", "4"]
+    assert main(args) == 0
+    rolled = json.loads(capsys.readouterr().out)
+    assert rolled["rollout"] == {"candidates": 4, "sigma": 0.6, "base_apply": 5} and rolled["apply"] == 5
+    assert rolled["mean"] >= doc["mean"] - 1.0
+    assert main([*args, "--rollout-sigma", "-1"]) == 2
+    assert "sigma must be a finite std" in capsys.readouterr().err
     train_sb3("sac", steps=50, save=tmp_path / "sac.zip")
     assert main(["eval", "pendulum", "--checkpoint", str(tmp_path / "sac.zip"), "--episodes", "2"]) == 0
     assert json.loads(capsys.readouterr().out)["apply"] == 1

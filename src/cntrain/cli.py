@@ -192,6 +192,12 @@ def _eval(what: str, args: list[str]) -> int:
     p.add_argument("--episodes", type=int, default=100)
     p.add_argument("--eval-seed", type=int, default=10_000, help="episodes start at reset(seed=BASE + e)")
     p.add_argument("--apply", type=int, default=5, help="torques applied per plan (cntrain networks; SB3: 1)")
+    p.add_argument("--rollout", action="store_true",
+                   help="beyond the paper: fly the controller inside the rollout algorithm (RolloutPlanner: "
+                        "the true model scores noisy copies of its next torques to the episode's end)")
+    p.add_argument("--rollout-candidates", type=int, default=16, help="with --rollout: sequences per query")
+    p.add_argument("--rollout-sigma", type=float, default=0.6, help="with --rollout: noise std (N m)")
+    p.add_argument("--rollout-apply", type=int, default=5, help="with --rollout: torques applied per query")
     ns = p.parse_args(args)
     if ns.episodes < 1:
         raise ValueError("--episodes must be >= 1")
@@ -211,12 +217,21 @@ def _eval(what: str, args: list[str]) -> int:
                 f"--apply {apply} must be in [1, {horizon}] (the network's horizon) and divide 200"
             )
         planner = task.network_planner(net)
+    extra: dict[str, object] = {}
+    if ns.rollout:
+        from .baselines.pendulum_control import RolloutPlanner
+
+        planner = RolloutPlanner(planner, apply, ns.rollout_candidates, ns.rollout_sigma, ns.rollout_apply)
+        extra = {"rollout": {"candidates": ns.rollout_candidates, "sigma": ns.rollout_sigma,
+                             "base_apply": apply}}
+        apply = ns.rollout_apply
     returns = task.run_episodes(planner, range(ns.eval_seed, ns.eval_seed + ns.episodes), apply=apply)[0]
     print(
         json.dumps(
             {
                 "checkpoint": str(ns.checkpoint),
                 "apply": apply,
+                **extra,
                 "eval_seed": ns.eval_seed,
                 **task.summarize(returns),
             },

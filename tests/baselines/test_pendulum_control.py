@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 import torch
 
-from cntrain.baselines.pendulum_control import CEMPlanner, DPController
+from cntrain.baselines.pendulum_control import CEMPlanner, DPController, RolloutPlanner
 from cntrain.tasks import pendulum as pend
 
 
@@ -97,3 +97,56 @@ def test_dp_greedy_plan_follows_the_greedy_policy_open_loop() -> None:
         u = torch.as_tensor(dp(pend.state_to_obs(th, w).numpy(), 3 + k)[:, 0], dtype=torch.float64)
         torch.testing.assert_close(plan[:, k], u)
         th, w, _ = pend.step(th, w, plan[:, k])
+
+
+def _weak_network() -> torch.nn.Module:
+    torch.manual_seed(3)
+    return pend.make_policy(hidden=(8,), horizon=10).eval()  # untrained: a poor controller
+
+
+def test_rollout_planner_never_flies_worse_than_its_base_on_the_model() -> None:
+    # the rollout algorithm's improvement property: on the (deterministic) model every episode
+    # returns at least what the base controller returns from the same start
+    net = _weak_network()
+    base = pend.network_planner(net)
+    x0 = pend.reset_states(32, torch.Generator().manual_seed(1))
+    r_base = pend.simulate_planner(base, x0, apply=5, steps=40)
+    rollout = RolloutPlanner(base, base_apply=5, candidates=8, sigma=0.6, apply=5, steps=40, seed=2)
+    r_roll = pend.simulate_planner(rollout, x0, apply=5, steps=40)
+    assert bool((r_roll >= r_base - 1e-9).all())
+    assert float((r_roll - r_base).mean()) > 1.0  # and it finds better torques, not only ties
+
+
+def test_rollout_planner_with_one_candidate_returns_the_base_torques_and_is_seeded() -> None:
+    net = _weak_network()
+    obs = pend.sample_states(6, torch.Generator().manual_seed(0)).numpy()
+    own = pend.network_planner(net)(obs, 0)[:, :5]
+    one = RolloutPlanner(pend.network_planner(net), candidates=1, steps=40)(obs, 0)
+    np.testing.assert_allclose(one, own, atol=1e-6)
+    a = RolloutPlanner(pend.network_planner(net), candidates=8, steps=40, seed=4)(obs, 10)
+    b = RolloutPlanner(pend.network_planner(net), candidates=8, steps=40, seed=4)(obs, 10)
+    c = RolloutPlanner(pend.network_planner(net), candidates=8, steps=40, seed=5)(obs, 10)
+    np.testing.assert_array_equal(a, b)
+    assert a.shape == (6, 5) and not np.array_equal(a, c)
+    assert float(np.abs(a).max()) <= 2.0
+
+
+def test_rollout_planner_improves_a_one_step_base_too() -> None:
+    # a one-torque controller (like an SB3 actor, base_apply 1): zero torque always
+    def zero(obs: np.ndarray, t: int) -> np.ndarray:
+        return np.zeros((len(obs), 1), dtype=np.float32)
+
+    x0 = pend.reset_states(16, torch.Generator().manual_seed(2))
+    r_zero = pend.simulate_planner(zero, x0, apply=1, steps=20)
+    rollout = RolloutPlanner(zero, base_apply=1, candidates=6, sigma=1.0, apply=5, steps=20)
+    assert bool((pend.simulate_planner(rollout, x0, apply=5, steps=20) >= r_zero - 1e-9).all())
+
+
+@pytest.mark.parametrize(
+    ("kw", "message"),
+    [({"candidates": 0}, "candidates"), ({"sigma": -1.0}, "sigma"), ({"sigma": math.inf}, "sigma"),
+     ({"apply": 7}, "apply=7"), ({"base_apply": 0}, "base_apply")],
+)
+def test_rollout_planner_rejects_bad_settings(kw: dict[str, float], message: str) -> None:
+    with pytest.raises(ValueError, match=message):
+        RolloutPlanner(pend.network_planner(_weak_network()), **kw)  # type: ignore[arg-type]

@@ -79,6 +79,8 @@ def test_same_seed_same_rows(tmp_path: Path) -> None:
         ({"explore_sigma": -0.1}, "explore-sigma"),
         ({"explore_samples": 0, "explore_sigma": 0.3}, "explore-samples"),
         ({"explore_samples": 4}, "explore-samples"),  # draws without noise
+        ({"test_rollout": True, "rollout_candidates": 0}, "rollout-candidates"),
+        ({"test_rollout": True, "rollout_sigma": -0.5}, "rollout-sigma"),
     ],
 )
 def test_bad_config_fails_before_any_work(tmp_path: Path, override: dict[str, object], message: str) -> None:
@@ -236,3 +238,12 @@ def test_explore_samples_reach_the_trainer_and_change_the_run(tmp_path: Path) ->
     assert one["rows"] != three["rows"]
     assert json.loads((tmp_path / "three" / "config.json").read_text())["explore_samples"] == 3
     assert three["machine"]["cpu_capability"] == one["machine"]["cpu_capability"]
+
+
+def test_test_rollout_rows_fly_each_network_inside_the_rollout_algorithm(tmp_path: Path) -> None:
+    kw = {**TINY, "episodes": (3,), "methods": ("cnt",), "n_val_episodes": 8}
+    doc = exp.run(exp.config_for("quick", out=tmp_path / "r", test_rollout=True, rollout_candidates=4, **kw))
+    for i in (1, 2, 3):
+        row, base = doc["rows"][f"theta{i}_rollout"], doc["rows"][f"theta{i}"]
+        assert row["episodes"] == 3 and row["mean"] >= base["mean"] - 1.0  # gymnasium's float32 rounding
+    assert "rollout algorithm" in (tmp_path / "r" / "table.md").read_text()

@@ -227,3 +227,14 @@ def test_critic_adds_the_terminal_value_of_the_end_state() -> None:
     total, th, thdot = pend.rollout(x, y)
     shaped = pend.make_critic(terminal=pend.energy_deficit_value())(x, y)
     torch.testing.assert_close(shaped, plain - (-pend.energy(th, thdot)).clamp(min=0))
+
+
+def test_simulate_planner_flies_a_network_as_simulate_episodes_does() -> None:
+    torch.manual_seed(0)
+    net = pend.make_policy(hidden=(8,), horizon=10).eval()
+    x0 = pend.reset_states(12, torch.Generator().manual_seed(3))
+    a = pend.simulate_planner(pend.network_planner(net), x0, apply=5, steps=40)
+    b = pend.simulate_episodes(net, x0, apply=5, steps=40)
+    torch.testing.assert_close(a, b)
+    with pytest.raises(ValueError, match="divide"):
+        pend.simulate_planner(pend.network_planner(net), x0, apply=3, steps=40)

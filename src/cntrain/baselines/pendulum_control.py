@@ -8,8 +8,12 @@
   bilinear interpolation and discretised torques over the whole 200-step episode;
   its greedy policy (re-planned every step) is the row ``dp``, the optimum any
   controller can approach.
+- ``RolloutPlanner`` (beyond the paper): one step of policy improvement on a trained
+  controller at test time (the rollout algorithm): perturbed copies of the controller's
+  next torques are each scored by their true return to the episode's end with the
+  controller flying the rest, and the best is applied.  Rows ``thetaK_rollout``.
 
-Both take observations ``[E, 3]`` and the step index ``t`` within the episode and
+All take observations ``[E, 3]`` and the step index ``t`` within the episode and
 return torques ``[E, H]`` (a ``pendulum.Planner``).
 """
 
@@ -25,7 +29,7 @@ from torch import Tensor
 
 from ..tasks import pendulum
 
-__all__ = ["CEMPlanner", "DPController"]
+__all__ = ["CEMPlanner", "DPController", "RolloutPlanner"]
 
 _DYN = pendulum.PendulumDynamics()
 
@@ -169,4 +173,81 @@ class DPController:
         """Greedy torque ``[E, 1]`` at step ``t`` of the episode."""
         th, w = pendulum.obs_to_state(torch.as_tensor(obs, dtype=torch.float64))
         out: np.ndarray = self.greedy_plan(th, w, 1, t).float().numpy()
+        return out
+
+
+@dataclass
+class RolloutPlanner:
+    """Beyond the paper: the rollout algorithm (one step of policy improvement, Bertsekas) around a
+    trained controller, using the true batched model at test time.
+
+    At step ``t`` of an episode the base controller's own next ``apply`` torques (flown closed loop
+    on the model, re-planning every ``base_apply``) are candidate 0; ``candidates - 1`` more add
+    seeded Gaussian noise of std ``sigma`` (clipped to the torque limit).  Each candidate is scored
+    by its true return to the end of the ``steps``-step episode: its torques, then the base
+    controller flying the rest.  The best is returned.  On the model, an episode flown this way never
+    returns less than the base controller's from the same start (candidate 0 is always there, and
+    where it leads the base controller's continuation is again a candidate); in gymnasium the
+    float32 steps make that hold up to rounding.  ``candidates = 1`` returns the base's torques."""
+
+    base: pendulum.Planner
+    """The controller improved: observations ``[E, 3]`` and step ``t`` -> torques ``[E, >= base_apply]``
+    (e.g. ``pendulum.network_planner(net)`` of a CNT network)."""
+    base_apply: int = 5
+    """Torques the base controller applies per query (CNT: 5, the paper's protocol; SB3: 1)."""
+    candidates: int = 16
+    """Torque sequences scored per query, the base's own included."""
+    sigma: float = 0.6
+    """Std (N m) of the noise added to the base's torques for candidates 1, 2, ..."""
+    apply: int = 5
+    """Torques per query (returned and applied); the episode's run must use the same."""
+    steps: int = 200
+    """Episode length: each candidate is scored to its end."""
+    seed: int = 0
+    """Seed of the noise; query ``t`` draws from seed + t, so a run repeats exactly."""
+    dyn: pendulum.PendulumDynamics = _DYN
+    """The model flown (the true one)."""
+
+    def __post_init__(self) -> None:
+        if self.candidates < 1:
+            raise ValueError(f"RolloutPlanner: candidates must be >= 1, got {self.candidates}")
+        if not (math.isfinite(self.sigma) and self.sigma >= 0):
+            raise ValueError(f"RolloutPlanner: sigma must be a finite std >= 0 (N m), got {self.sigma}")
+        for name, a in (("apply", self.apply), ("base_apply", self.base_apply)):
+            if a < 1 or self.steps % a:
+                raise ValueError(f"RolloutPlanner: {name}={a} must be >= 1 and divide steps={self.steps}")
+
+    def _fly(self, th: Tensor, w: Tensor, first: Tensor | None, t: int, n: int) -> tuple[Tensor, Tensor]:
+        """Fly ``n`` steps from step ``t`` on the model: the torques ``first [B, k]`` (if any), then the
+        base controller, re-queried every ``base_apply`` steps from the end of ``first``.  Returns the
+        return ``[B]`` and the torques applied ``[B, n]``."""
+        total, applied, plan, k0 = torch.zeros_like(th), [], None, 0
+        for k in range(n):
+            if first is not None and k < first.shape[1]:
+                u = first[:, k]
+            else:
+                if plan is None or (k - k0) % self.base_apply == 0:
+                    obs = pendulum.state_to_obs(th, w).float().numpy()
+                    plan, k0 = torch.as_tensor(self.base(obs, t + k), dtype=torch.float64), k
+                u = plan[:, (k - k0) % self.base_apply]
+            applied.append(u)
+            th, w, r = pendulum.step(th, w, u, self.dyn)
+            total = total + r
+        return total, torch.stack(applied, -1)
+
+    def __call__(self, obs: np.ndarray, t: int = 0) -> np.ndarray:
+        """``obs: [E, 3] -> [E, apply]``: the best-scoring candidate's torques."""
+        th, w = pendulum.obs_to_state(torch.as_tensor(obs, dtype=torch.float64))
+        n = min(self.apply, self.steps - t)
+        own = self._fly(th, w, None, t, n)[1]  # [E, n]: candidate 0
+        if self.candidates == 1:
+            return own.float().numpy()
+        gen = torch.Generator().manual_seed(self.seed + t)
+        noise = self.sigma * torch.randn(self.candidates - 1, *own.shape, generator=gen, dtype=torch.float64)
+        lim = self.dyn.max_torque
+        cand = torch.cat([own[None], (own[None] + noise).clamp(-lim, lim)])  # [C, E, n]
+        c, e = cand.shape[:2]
+        score = self._fly(th.repeat(c), w.repeat(c), cand.reshape(c * e, n), t, self.steps - t)[0]
+        best = score.view(c, e).argmax(0)  # [E]
+        out: np.ndarray = cand[best, torch.arange(e)].float().numpy()
         return out

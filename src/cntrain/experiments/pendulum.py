@@ -27,7 +27,7 @@ import torch
 
 from .. import __version__
 from ..baselines.gradient_oracle import train_gradient_oracle
-from ..baselines.pendulum_control import CEMPlanner, DPController
+from ..baselines.pendulum_control import CEMPlanner, DPController, RolloutPlanner
 from ..core.checkpoint import FORMAT, VERSION, atomic_save, atomic_write_text, load
 from ..core.trainer import CollaborativeTrainer
 from ..tasks import pendulum as task
@@ -171,6 +171,13 @@ class PendulumConfig:
     its first plan); with rollout a multiple of apply."""
     replan_every_step: bool = True
     """Also score the CNT networks re-planning after every torque (beyond the paper: rows thetaK_replan1)."""
+    test_rollout: bool = False
+    """Beyond the paper: also fly each CNT network inside the rollout algorithm, which uses the true
+    model at test time (baselines.pendulum_control.RolloutPlanner; rows thetaK_rollout)."""
+    rollout_candidates: int = 16
+    """With test_rollout: torque sequences scored per query (the network's own and noisy copies)."""
+    rollout_sigma: float = 0.6
+    """With test_rollout: std (N m) of the noise on the network's next torques for the other candidates."""
     sb3_dir: Path | None = None
     """Folder for the SB3 models: reuse <algo>.zip (+ .json) found there, else train and save there."""
     sb3_steps: int = 20_000
@@ -268,6 +275,8 @@ def validate(cfg: PendulumConfig) -> None:
         (cfg.terminal_policy is None or cfg.terminal_policy.is_file(),
          f"--terminal-policy {cfg.terminal_policy}: no such file (a policy.pt of an earlier pendulum run)"),
         (cfg.rank_on in ("torques", "raw"), "--rank-on must be torques or raw"),
+        (cfg.rollout_candidates >= 1 and math.isfinite(cfg.rollout_sigma) and cfg.rollout_sigma >= 0,
+         "--rollout-candidates must be >= 1 and --rollout-sigma a finite std >= 0 (N m)"),
         *explore_checks(cfg.explore_sigma, cfg.explore_samples),
         (cfg.select_by in ("episodes", "critic"), "--select-by must be episodes or critic"),
         (cfg.n_val_episodes >= 1, "--n-val-episodes must be >= 1"),
@@ -515,6 +524,10 @@ def _controllers(
             ctl[f"theta{i + 1}"] = (task.network_planner(net), cfg.apply)
             if cfg.replan_every_step and cfg.apply > 1:
                 ctl[f"theta{i + 1}_replan1"] = (task.network_planner(net), 1)
+            if cfg.test_rollout:
+                rollout = RolloutPlanner(task.network_planner(net), cfg.apply, cfg.rollout_candidates,
+                                         cfg.rollout_sigma, cfg.apply, seed=cfg.seed)
+                ctl[f"theta{i + 1}_rollout"] = (rollout, cfg.apply)
     if "oracle" in trained:
         ctl["oracle"] = (task.network_planner(trained["oracle"]), cfg.apply)
     for algo in ("ddpg", "td3", "sac"):
@@ -565,6 +578,8 @@ LABELS = {
     "planner25_warm": "planner25, warm-started from its last plan (beyond paper: a stronger ceiling)",
     "dp": "DP optimum (grid)",
     **{f"theta{i}_replan1": f"theta_{i}, re-planned every step (beyond paper)" for i in (1, 2, 3)},
+    **{f"theta{i}_rollout": f"theta_{i} inside the rollout algorithm (beyond paper; true model at test time)"
+       for i in (1, 2, 3)},
 }
 
 

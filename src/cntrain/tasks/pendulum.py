@@ -375,6 +375,24 @@ def reset_states(batch_size: int, generator: torch.Generator) -> Tensor:
     return sample_states(batch_size, generator, max_speed=1.0)
 
 
+def simulate_planner(planner: Planner, obs: Tensor, apply: int = 5, steps: int = 200,
+                     dyn: PendulumDynamics = PendulumDynamics()) -> Tensor:
+    """Closed-loop episodes of a test-time controller (a ``Planner``, as :func:`run_episodes` flies
+    it in gymnasium) in the batched dynamics instead: from ``obs: [B, 3]`` the planner is asked every
+    ``apply`` steps (float32 observations, step index t) and its first ``apply`` torques are applied;
+    returns the episode returns ``[B]`` (float64)."""
+    if apply < 1 or steps % apply:
+        raise ValueError(f"apply={apply} must be >= 1 and divide steps={steps}")
+    th, thdot = obs_to_state(obs.double())
+    total = torch.zeros_like(th)
+    for t0 in range(0, steps, apply):
+        plan = torch.as_tensor(planner(state_to_obs(th, thdot).float().numpy(), t0), dtype=torch.float64)
+        for k in range(apply):
+            th, thdot, r = step(th, thdot, plan[:, k], dyn)
+            total = total + r
+    return total
+
+
 @torch.no_grad()
 def simulate_episodes(net: torch.nn.Module, obs: Tensor, apply: int = 5, steps: int = 200,
                       dyn: PendulumDynamics = PendulumDynamics()) -> Tensor:
