@@ -121,7 +121,7 @@ def test_eval_pendulum_network_and_sb3_model(tmp_path: Path, capsys: pytest.Capt
             "--eval-seed", "5", "--rollout", "--rollout-candidates", "4"]
     assert main(args) == 0
     rolled = json.loads(capsys.readouterr().out)
-    assert rolled["rollout"] == {"candidates": 4, "sigma": 0.6, "base_apply": 5} and rolled["apply"] == 5
+    assert rolled["rollout"] == {"candidates": 4, "sigma": 1.5, "base_apply": 5} and rolled["apply"] == 5
     assert rolled["mean"] >= doc["mean"] - 1.0
     assert main([*args, "--rollout-sigma", "-1"]) == 2
     assert "sigma must be a finite std" in capsys.readouterr().err

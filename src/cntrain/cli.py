@@ -195,8 +195,8 @@ def _eval(what: str, args: list[str]) -> int:
     p.add_argument("--rollout", action="store_true",
                    help="beyond the paper: fly the controller inside the rollout algorithm (RolloutPlanner: "
                         "the true model scores noisy copies of its next torques to the episode's end)")
-    p.add_argument("--rollout-candidates", type=int, default=16, help="with --rollout: sequences per query")
-    p.add_argument("--rollout-sigma", type=float, default=0.6, help="with --rollout: noise std (N m)")
+    p.add_argument("--rollout-candidates", type=int, default=256, help="with --rollout: sequences per query")
+    p.add_argument("--rollout-sigma", type=float, default=1.5, help="with --rollout: noise std (N m)")
     p.add_argument("--rollout-apply", type=int, default=5, help="with --rollout: torques applied per query")
     ns = p.parse_args(args)
     if ns.episodes < 1:

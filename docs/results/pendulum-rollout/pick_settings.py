@@ -45,7 +45,8 @@ def main() -> None:
             planner = RolloutPlanner(base, candidates=k, sigma=s, seed=seed)
             table[f"K={k} sigma={s}"].append(float(pendulum.simulate_planner(planner, x0).mean()))
         print(f"seed {seed}: " + ", ".join(f"{n} {v[-1]:.2f}" for n, v in table.items()), flush=True)
-    print(f"\nmean validation return over seeds {SEEDS.start}-{SEEDS.stop - 1} (500 simulated episodes each):")
+    print(f"\nmean validation return over seeds {SEEDS.start}-{SEEDS.stop - 1} "
+          "(500 simulated episodes each):")
     for name, v in table.items():
         print(f"  {name:16s} {np.mean(v):9.2f}")
     best = max(GRID, key=lambda g: np.mean(table[f"K={g[0]} sigma={g[1]}"]))

@@ -7,14 +7,17 @@ import numpy as np
 
 DP = -126.18  # the DP row on reset(seed=10000..10099), docs/pendulum.md
 prefix = sys.argv[1]
-base_runs = {"recipe": "../pendulum-energy/e100-s{}/results.json", "paper": "../pendulum-explore-k/pp4-s{}/results.json",
-             "ddpg": "../pendulum-energy/ddpg-s{}/results.json"}[prefix]
+base_runs = {"recipe": "../pendulum-energy/e100-s{}/results.json",
+             "paper": "../pendulum-explore-k/pp4-s{}/results.json"}[prefix]
 rows = []
-for f in sorted(Path(".").glob(f"{prefix}-s*-100.json"), key=lambda p: int(p.name.split("-s")[1].split("-")[0])):
-    s = int(f.name.split("-s")[1].split("-")[0])
+def seed_of(p: Path) -> int:
+    return int(p.name.split("-s")[1].split("-")[0])
+
+
+for f in sorted(Path(".").glob(f"{prefix}-s*-100.json"), key=seed_of):
+    s = seed_of(f)
     res = json.loads(Path(base_runs.format(s)).read_text())
-    key = res["chosen"] or "ddpg"
-    alone100 = res["rows_100"][key]["mean"]
+    alone100 = res["rows_100"][res["chosen"]]["mean"]
     roll100 = json.loads(f.read_text())["mean"]
     p1000 = Path(f"{prefix}-s{s}-1000.json")
     roll1000 = json.loads(p1000.read_text())["mean"] if p1000.exists() else float("nan")
@@ -29,4 +32,5 @@ for s, a, r, g, a1, r1 in rows:
 m = np.array([r[1:] for r in rows])
 print(f"| mean | {m[:, 0].mean():.2f} | {m[:, 1].mean():.2f} | {m[:, 1].mean() / DP - 1:.1%} | "
       f"{np.nanmean(m[:, 3]):.2f} | {np.nanmean(m[:, 4]):.2f} |")
-print(f"\nwithin 3% of DP (>= {DP * 1.03:.2f}) on the 100: {int((m[:, 1] >= DP * 1.03).sum())} of {len(rows)} seeds")
+n_in = int((m[:, 1] >= DP * 1.03).sum())
+print(f"\nwithin 3% of DP (>= {DP * 1.03:.2f}) on the 100: {n_in} of {len(rows)} seeds")

@@ -195,10 +195,11 @@ class RolloutPlanner:
     (e.g. ``pendulum.network_planner(net)`` of a CNT network)."""
     base_apply: int = 5
     """Torques the base controller applies per query (CNT: 5, the paper's protocol; SB3: 1)."""
-    candidates: int = 16
-    """Torque sequences scored per query, the base's own included."""
-    sigma: float = 0.6
-    """Std (N m) of the noise added to the base's torques for candidates 1, 2, ..."""
+    candidates: int = 256
+    """Torque sequences scored per query, the base's own included (default picked by simulated
+    validation episodes, docs/results/pendulum-rollout/)."""
+    sigma: float = 1.5
+    """Std (N m) of the noise added to the base's torques for candidates 1, 2, ... (picked likewise)."""
     apply: int = 5
     """Torques per query (returned and applied); the episode's run must use the same."""
     steps: int = 200

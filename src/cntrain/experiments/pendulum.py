@@ -174,9 +174,9 @@ class PendulumConfig:
     test_rollout: bool = False
     """Beyond the paper: also fly each CNT network inside the rollout algorithm, which uses the true
     model at test time (baselines.pendulum_control.RolloutPlanner; rows thetaK_rollout)."""
-    rollout_candidates: int = 16
+    rollout_candidates: int = 256
     """With test_rollout: torque sequences scored per query (the network's own and noisy copies)."""
-    rollout_sigma: float = 0.6
+    rollout_sigma: float = 1.5
     """With test_rollout: std (N m) of the noise on the network's next torques for the other candidates."""
     sb3_dir: Path | None = None
     """Folder for the SB3 models: reuse <algo>.zip (+ .json) found there, else train and save there."""
