@@ -1,22 +1,42 @@
-"""DDPG and the CNT recipe, each alone and inside RolloutPlanner (K 64, sigma 1.0, the first pick), on
-seeds 6-11 (the DDPG models kept from ../pendulum-energy/ddpg-s6..11), 100 episodes of
-reset(seed=10000..10099):  python compare_ddpg.py > compare_ddpg.txt"""
+"""DDPG and the CNT recipe, each alone and inside RolloutPlanner, on seeds 6-11 (the DDPG models of
+../pendulum-energy/ddpg-s6..11, retrained with --sb3-dir), 100 episodes of reset(seed=10000..10099):
+K 64, sigma 1.0 (the first pick) on all six seeds; K 256, sigma 1.5 (the default) where it was run
+(ddpg-k256-sN-100.json: seeds 6 and 10).   python compare_ddpg.py > compare_ddpg.txt"""
 import json
+import os
 
 import numpy as np
+
+
+def mean(path: str) -> float:
+    return float(json.load(open(path))["mean"])
+
 
 rows = []
 for s in range(6, 12):
     ddpg = json.load(open(f"../pendulum-energy/ddpg-s{s}/results.json"))["rows_100"]["ddpg"]["mean"]
-    ddpg_r = json.load(open(f"ddpg-s{s}-100.json"))["mean"]
     run = json.load(open(f"../pendulum-energy/e100-s{s}/results.json"))
     cnt = run["rows_100"][run["chosen"]]["mean"]
-    cnt_r = json.load(open(f"recipe-s{s}-100.json"))["mean"]
-    rows.append((s, ddpg, ddpg_r, cnt, cnt_r))
+    rows.append((s, ddpg, mean(f"ddpg-s{s}-100.json"), cnt, mean(f"recipe-s{s}-100.json")))
 m = np.array([r[1:] for r in rows])
+print("K 64, sigma 1.0\n")
 print("| seed | DDPG alone | DDPG inside RolloutPlanner | CNT recipe alone | "
       "CNT recipe inside RolloutPlanner |")
 print("|---|---|---|---|---|")
 for r in rows:
     print(f"| {r[0]} | " + " | ".join(f"{v:.2f}" for v in r[1:]) + " |")
 print("| mean | " + " | ".join(f"{v:.2f}" for v in m.mean(0)) + " |")
+
+k256 = [
+    (r[0], r[1], mean(f"ddpg-k256-s{r[0]}-100.json"), r[3], mean(f"recipe2-s{r[0]}-100.json"))
+    for r in rows
+    if os.path.exists(f"ddpg-k256-s{r[0]}-100.json")
+]
+m2 = np.array([r[1:] for r in k256])
+print("\nK 256, sigma 1.5 (the seeds run)\n")
+print("| seed | DDPG alone | DDPG inside RolloutPlanner | CNT recipe alone | "
+      "CNT recipe inside RolloutPlanner |")
+print("|---|---|---|---|---|")
+for r in k256:
+    print(f"| {r[0]} | " + " | ".join(f"{v:.2f}" for v in r[1:]) + " |")
+print("| mean | " + " | ".join(f"{v:.2f}" for v in m2.mean(0)) + " |")
