@@ -18,25 +18,25 @@ for s in range(6, 12):
     run = json.load(open(f"../pendulum-energy/e100-s{s}/results.json"))
     cnt = run["rows_100"][run["chosen"]]["mean"]
     rows.append((s, ddpg, mean(f"ddpg-s{s}-100.json"), cnt, mean(f"recipe-s{s}-100.json")))
-m = np.array([r[1:] for r in rows])
-print("K 64, sigma 1.0\n")
-print("| seed | DDPG alone | DDPG inside RolloutPlanner | CNT recipe alone | "
-      "CNT recipe inside RolloutPlanner |")
-print("|---|---|---|---|---|")
-for r in rows:
-    print(f"| {r[0]} | " + " | ".join(f"{v:.2f}" for v in r[1:]) + " |")
-print("| mean | " + " | ".join(f"{v:.2f}" for v in m.mean(0)) + " |")
 
+
+def table(title: str, rows: list[tuple[int, float, float, float, float]]) -> None:
+    """One Markdown table: a row per seed (DDPG alone, inside; CNT alone, inside) and their mean."""
+    print(f"{title}\n")
+    print("| seed | DDPG alone | DDPG inside RolloutPlanner | CNT recipe alone | "
+          "CNT recipe inside RolloutPlanner |")
+    print("|---|---|---|---|---|")
+    for r in rows:
+        print(f"| {r[0]} | " + " | ".join(f"{v:.2f}" for v in r[1:]) + " |")
+    means = np.array([r[1:] for r in rows]).mean(0)
+    print("| mean | " + " | ".join(f"{v:.2f}" for v in means) + " |")
+
+
+table("K 64, sigma 1.0", rows)
 k256 = [
     (r[0], r[1], mean(f"ddpg-k256-s{r[0]}-100.json"), r[3], mean(f"recipe2-s{r[0]}-100.json"))
     for r in rows
     if os.path.exists(f"ddpg-k256-s{r[0]}-100.json")
 ]
-m2 = np.array([r[1:] for r in k256])
-print("\nK 256, sigma 1.5 (the seeds run)\n")
-print("| seed | DDPG alone | DDPG inside RolloutPlanner | CNT recipe alone | "
-      "CNT recipe inside RolloutPlanner |")
-print("|---|---|---|---|---|")
-for r in k256:
-    print(f"| {r[0]} | " + " | ".join(f"{v:.2f}" for v in r[1:]) + " |")
-print("| mean | " + " | ".join(f"{v:.2f}" for v in m2.mean(0)) + " |")
+print()
+table("K 256, sigma 1.5 (the seeds run)", k256)
