@@ -1,0 +1,47 @@
+"""The paper's experiments, one module per table, registered by name.
+
+Each module defines a config dataclass (its defaults: the paper's design), ``config_for(budget,
+...)`` (the budget presets, and named recipes where the experiment has them) and ``run(cfg)``,
+which writes ``results.json``, ``table.md``, ``config.json`` and plots into ``cfg.out``.  Modules
+are imported only when asked for (:func:`load_experiment`), so ``cntrain --help`` stays fast and a
+missing optional dependency concerns only the experiment that needs it.
+"""
+
+from __future__ import annotations
+
+import importlib
+from dataclasses import dataclass
+from types import ModuleType
+from typing import Any
+
+__all__ = ["EXPERIMENTS", "Experiment", "load_experiment"]
+
+# name -> (module under cntrain.experiments, config class name, one-line summary).
+# Adding a task: one task module, one experiment module and one line here (CONTRIBUTING.md).
+EXPERIMENTS: dict[str, tuple[str, str, str]] = {
+    "griewank": ("griewank", "GriewankConfig", "paper Table 1: regression of the 1-D Griewank function"),
+    "fk": ("fk", "FKConfig", "paper Table 2: Sawyer forward kinematics"),
+    "ik": ("ik", "IKConfig", "paper Table 3: Sawyer inverse kinematics"),
+    "pendulum": ("pendulum", "PendulumConfig", "paper Tables 4-5: inverted pendulum (Pendulum-v1)"),
+    "drum": ("drum", "DrumExperimentConfig", "paper Table 6: robotic drum strikes"),
+}
+
+
+@dataclass(frozen=True)
+class Experiment:
+    """A loaded experiment: its config class, preset builder and runner."""
+
+    name: str
+    config: type[Any]
+    config_for: Any
+    run: Any
+    module: ModuleType
+
+
+def load_experiment(name: str) -> Experiment:
+    """Import experiment ``name``; a missing optional dependency raises ``ImportError`` naming the extra."""
+    if name not in EXPERIMENTS:
+        raise ValueError(f"unknown experiment {name!r}; choose one of {', '.join(sorted(EXPERIMENTS))}")
+    module_name, cls_name, _ = EXPERIMENTS[name]
+    module = importlib.import_module(f"{__name__}.{module_name}")
+    return Experiment(name, getattr(module, cls_name), module.config_for, module.run, module)

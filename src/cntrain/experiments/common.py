@@ -28,7 +28,7 @@ from typing import Any, Literal, Protocol
 
 from ..core.checkpoint import atomic_write_text
 
-__all__ = ["preset", "check_config", "prepare_out", "to_jsonable", "write_json", "aggregate_seeds",
+__all__ = ["preset", "check_config", "prepare_out", "MARKER", "derive_seed", "SEED_STREAMS", "TEST_SEED", "to_jsonable", "write_json", "aggregate_seeds",
            "markdown_table", "plot_curves", "neg_log_error", "RunOptions", "TrainingFields",
            "training_checks", "require", "output_folder", "Recipe", "Recipes", "recipe_check",
            "explore_checks", "machine"]
@@ -88,13 +88,28 @@ def check_config(cfg: Any, budgets: Mapping[str, Any], extra: Sequence[tuple[boo
             raise ValueError(msg)
 
 
+MARKER = ".cntrain-run"
+"""File in every output folder cntrain makes: ``--overwrite`` replaces only folders that hold it."""
+
+
 def prepare_out(out: Path, overwrite: bool, resume: bool) -> bool:
-    """Check (before any work) and make the output folder; True if this call created it."""
+    """Check (before any work) and make the output folder; True if this call created it.
+
+    ``overwrite`` removes an existing folder only if cntrain made it (it holds :data:`MARKER`);
+    any other non-empty folder is refused and nothing in it is touched."""
     if overwrite and resume:
         raise ValueError("pass either --overwrite (start again) or --resume (continue), not both")
     if out.exists() and not out.is_dir():
         raise ValueError(f"output path {str(out)!r} is a file; choose a folder with --out")
     if out.exists() and any(out.iterdir()):
+        ours = (out / MARKER).is_file()
+        if overwrite and not ours:
+            raise ValueError(
+                f"output folder {str(out)!r} was not written by cntrain (no {MARKER} file); "
+                "--overwrite never deletes it: choose another --out"
+            )
+        if resume and not ours:
+            raise ValueError(f"output folder {str(out)!r} holds no cntrain run to --resume; check --out")
         if overwrite:
             shutil.rmtree(out)
         elif not resume:
@@ -104,7 +119,34 @@ def prepare_out(out: Path, overwrite: bool, resume: bool) -> bool:
             )
     created = not out.exists()
     out.mkdir(parents=True, exist_ok=True)
+    (out / MARKER).write_text("written by cntrain; `--overwrite` may replace this folder\n")
     return created
+
+
+TEST_SEED = 2019
+"""Seed of every fixed test set (independent of the training seed, the same for every run)."""
+
+# stream -> (offset, multiplier): the generator seed of a stream is offset + multiplier * seed + index.
+# The one place where an experiment's seeds for its other random draws come from.
+SEED_STREAMS: dict[str, tuple[int, int]] = {
+    "val_inputs": (10_000, 1),  # validation inputs (griewank, fk, ik)
+    "pendulum_val_states": (1_000_003, 1),  # validation states of the 25-step critic
+    "pendulum_val_episodes": (2_000_003, 1),  # reset-like starts of the simulated validation episodes
+    "pendulum_visited": (3_000_003, 1),  # starts of the rollouts that collect visited states
+    "drum_train": (1000, 1),  # training rhythms
+    "drum_val": (2000, 1),  # validation rhythms (index 1: the metric patterns)
+    "drum_replay": (5000, 100),  # replayed rhythms of a stage (index: the stage)
+    "drum_replay_metric": (1_000_000, 1000),  # replayed metric patterns of a stage (index: the stage)
+}
+
+
+def derive_seed(seed: int, stream: str, index: int = 0) -> int:
+    """The seed of ``stream``'s generator for a run of seed ``seed`` (see :data:`SEED_STREAMS`):
+    each random draw of an experiment has its own stream, apart from training and from the others."""
+    if stream not in SEED_STREAMS:
+        raise KeyError(f"unknown seed stream {stream!r}; add it to SEED_STREAMS")
+    offset, multiplier = SEED_STREAMS[stream]
+    return offset + multiplier * seed + index
 
 
 def to_jsonable(obj: Any) -> Any:
