@@ -21,13 +21,20 @@ def critic(x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:  # x: [B, 2], y: [
     return -(fk(y) - x).norm(dim=-1)  # a black box to CNT: never differentiated
 
 
-def main(steps: int = 3000) -> float:
-    trainer = cntrain.CollaborativeTrainer(model=lambda: cntrain.mlp(2, [64, 64], 2), critic=critic,
-                                           n_networks=3, lr=1e-3, batch_size=256, seed=0)
-    x_val = sample(1000, torch.Generator().manual_seed(1))
-    result = trainer.fit(sample, max_steps=steps, val_inputs=x_val, eval_every=250, patience=10)
+def reach_error(network: torch.nn.Module, x: torch.Tensor) -> float:
     with torch.no_grad():
-        error = float((fk(result.network(x_val)) - x_val).norm(dim=-1).mean())
+        return float((fk(network(x)) - x).norm(dim=-1).mean())
+
+
+TASK = cntrain.Task("planar-arm", sample=sample, critic=critic,
+                    make_network=lambda: cntrain.mlp(2, [64, 64], 2))
+
+
+def main(steps: int = 3000) -> float:
+    trainer = TASK.trainer(n_networks=3, lr=1e-3, batch_size=256, seed=0, quiet=True)
+    x_val = TASK.inputs(1000, seed=1)
+    result = trainer.fit(TASK.sample, max_steps=steps, val_inputs=x_val, eval_every=250, patience=10)
+    error = reach_error(result.network, x_val)
     print(f"mean reach error after {result.steps} steps: {error:.4f} (arm length 1.7)")
     return error
 

@@ -1,59 +1,163 @@
+"""The command line.  Most tests run a fake experiment registered for the test (the CLI's own
+logic: presets, flags, help, errors, Ctrl-C); a few run a real one, named in the test."""
+
+import dataclasses
 import json
+import subprocess
+import sys
 from pathlib import Path
+from typing import Any
 
+import numpy as np
 import pytest
+import torch
 
+import cntrain
+from cntrain import cli
 from cntrain.cli import main
-
-TINY = [
-    "--hidden",
-    "8",
-    "8",
-    "--max-steps",
-    "60",
-    "--eval-every",
-    "30",
-    "--n-val",
-    "100",
-    "--n-test",
-    "200",
-    "--quiet",
-]
+from cntrain.experiments import EXPERIMENTS, Experiment
 
 
-def test_reproduce_griewank(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    assert main(["reproduce", "griewank", "--budget", "quick", "--out", str(tmp_path / "r"), *TINY]) == 0
+@dataclasses.dataclass
+class FakeConfig:
+    """A fake experiment for the CLI tests."""
+
+    budget: str = "paper"
+    """quick or paper."""
+    out: Path = Path("runs/fake")
+    """Output folder."""
+    resume: bool = False
+    """Continue an interrupted run."""
+    overwrite: bool = False
+    """Replace an existing output folder."""
+    recipe: str = "paper"
+    """paper or recommended, set before the other flags."""
+    steps: int = 100
+    """Training steps."""
+    lr: float = 0.1
+    """Learning rate."""
+    sizes: tuple[int, ...] = (200,)
+    """Hidden widths."""
+    ctrl_c: bool = False
+    """Raise KeyboardInterrupt(detail) in the run (a Ctrl-C)."""
+    detail: str = ""
+    """The message of that KeyboardInterrupt."""
+
+
+@dataclasses.dataclass
+class NoResumeConfig:
+    """A fake experiment that cannot resume."""
+
+    budget: str = "paper"
+    """quick or paper."""
+    out: Path = Path("runs/fake")
+    """Output folder."""
+    ctrl_c: bool = False
+    """Raise KeyboardInterrupt(detail) in the run (a Ctrl-C)."""
+    detail: str = ""
+    """The message of that KeyboardInterrupt."""
+
+
+BUDGETS = {"paper": {}, "quick": {"steps": 5, "lr": 0.2}}
+RECIPES = {"paper": {}, "recommended": {"lr": 0.3, "sizes": (64, 64)}}
+
+
+def config_for(budget: str, recipe: str = "paper", **overrides: Any) -> Any:
+    if budget not in BUDGETS:
+        raise ValueError(f"unknown budget {budget!r}; choose one of {sorted(BUDGETS)}")
+    if recipe not in RECIPES:
+        raise ValueError(f"unknown --recipe {recipe!r}")
+    return FakeConfig(budget=budget, recipe=recipe, **{**BUDGETS[budget], **RECIPES[recipe], **overrides})
+
+
+def run(cfg: Any) -> dict[str, Any]:
+    if cfg.ctrl_c:
+        raise KeyboardInterrupt(cfg.detail)
+    cfg.out.mkdir(parents=True)
+    (cfg.out / "table.md").write_text("| fake | 1.0 |\n")
+    doc = {"config": {k: getattr(cfg, k) for k in ("budget", "recipe", "steps", "lr", "sizes")},
+           "wall_s": 0.5}
+    (cfg.out / "results.json").write_text(json.dumps(doc))
+    return doc
+
+
+@pytest.fixture
+def fake(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Register the experiments ``fake`` and ``fake-noresume`` for one test."""
+    import types
+
+    monkeypatch.setitem(EXPERIMENTS, "fake", ("fake", "FakeConfig", "a fake experiment for the tests"))
+    monkeypatch.setitem(EXPERIMENTS, "fake-noresume", ("fake", "NoResumeConfig", "cannot resume"))
+    module = types.ModuleType("fake")
+
+    def load(name: str) -> Experiment:
+        if name == "fake":
+            return Experiment(name, FakeConfig, config_for, run, module)
+        if name == "fake-noresume":
+            return Experiment(name, NoResumeConfig, lambda budget: NoResumeConfig(budget=budget), run, module)
+        raise AssertionError(name)
+
+    monkeypatch.setattr(cli, "load_experiment", load)
+
+
+def test_version(capsys: pytest.CaptureFixture[str]) -> None:
+    with pytest.raises(SystemExit) as e:
+        main(["--version"])
+    assert e.value.code == 0 and capsys.readouterr().out == f"cntrain {cntrain.__version__}\n"
+    assert cntrain.__version__ == "0.1.0"
+
+
+def test_help_imports_no_experiment_and_no_optional_dependency() -> None:
+    code = ("import sys\nfrom cntrain.cli import main\n"
+            "try:\n    main(['--help'])\nexcept SystemExit as e:\n    assert e.code == 0\n"
+            "heavy = ('cntrain.experiments.', 'tyro', 'gymnasium', 'matplotlib', 'stable_baselines3', "
+            "'librosa', 'numba', 'pytorch_kinematics', 'tensorboard', 'cntrain.tasks.pendulum')\n"
+            "print(sorted(m for m in sys.modules if m.startswith(heavy)))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    assert "reproduce" in out and "--version" in out
+    assert out.strip().splitlines()[-1] == "[]"
+
+
+def test_reproduce_help_lists_the_experiments(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["reproduce", "--help"]) == 0
     out = capsys.readouterr().out
-    assert "theta_1" in out and "results.json" in out
-    doc = json.loads((tmp_path / "r" / "results.json").read_text())
-    assert doc["config"]["max_steps"] == 60 and doc["budget"] == "quick"
+    for name, (_, _, summary) in EXPERIMENTS.items():
+        assert f"  {name}" in out and summary in out
+    assert main(["reproduce"]) == 2  # no experiment: the same list, as a usage error
+    assert "griewank" in capsys.readouterr().err
 
 
-@pytest.mark.parametrize(
-    "args, msg",
-    [
-        (["--budget", "huge"], "unknown budget"),
-        (["--lr", "0"], "--lr"),
-        (["--n-networks", "1"], "n-networks"),
-        (["--batch-size", "0"], "batch-size"),
-        (["--lr", "abc"], "could not convert"),
-        (["--no-such-flag"], "Unrecognized options"),
-    ],
-)
-def test_bad_arguments_exit_2_with_one_line(
-    tmp_path: Path, capsys: pytest.CaptureFixture[str], args: list[str], msg: str
-) -> None:
-    code = main(["reproduce", "griewank", "--out", str(tmp_path / "r"), *TINY, *args])
+def test_reproduce_experiment_help_shows_its_flags(fake: None, capsys: pytest.CaptureFixture[str]) -> None:
+    with pytest.raises(SystemExit) as e:
+        main(["reproduce", "fake", "--help"])
+    out = capsys.readouterr().out
+    assert e.value.code == 0 and "--steps" in out and "Training steps." in out and "--recipe" in out
+
+
+def test_budget_then_recipe_then_flags(fake: None, tmp_path: Path,
+                                       capsys: pytest.CaptureFixture[str]) -> None:
+    out = tmp_path / "r"
+    assert main(["reproduce", "fake", "--steps", "7", "--recipe", "recommended", "--budget", "quick",
+                 "--sizes", "8,4", "--out", str(out)]) == 0
+    printed = capsys.readouterr().out
+    assert "| fake | 1.0 |" in printed and str(out / "results.json") in printed and "0.5 s" in printed
+    cfg = json.loads((out / "results.json").read_text())["config"]
+    # budget (quick: steps 5, lr 0.2), then recipe (lr 0.3, sizes), then the flags given (steps 7, sizes)
+    assert cfg == {"budget": "quick", "recipe": "recommended", "steps": 7, "lr": 0.3, "sizes": [8, 4]}
+
+
+@pytest.mark.parametrize("args, msg", [
+    (["--budget", "huge"], "unknown budget 'huge'"),
+    (["--recipe", "best"], "unknown --recipe 'best'"),
+    (["--lr", "abc"], "could not convert"),
+    (["--no-such-flag"], "Unrecognized options"),
+])
+def test_bad_arguments_exit_2_with_one_line(fake: None, tmp_path: Path, capsys: pytest.CaptureFixture[str],
+                                            args: list[str], msg: str) -> None:
+    code = main(["reproduce", "fake", "--out", str(tmp_path / "r"), *args])
     err = capsys.readouterr().err.strip()
-    assert code == 2 and msg in err and "\n" not in err
+    assert code == 2 and err.startswith("cntrain: error: ") and msg in err and "\n" not in err
     assert not (tmp_path / "r").exists()
-
-
-def test_existing_out_exit_2(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    (tmp_path / "r").mkdir()
-    (tmp_path / "r" / "x").write_text("")
-    assert main(["reproduce", "griewank", "--out", str(tmp_path / "r"), *TINY]) == 2
-    assert "--overwrite" in capsys.readouterr().err
 
 
 def test_unknown_experiment_exits_2() -> None:
@@ -62,97 +166,104 @@ def test_unknown_experiment_exits_2() -> None:
     assert e.value.code == 2
 
 
-def test_bench_step(capsys: pytest.CaptureFixture[str]) -> None:
-    assert main(["bench", "step", "--widths", "8", "--repeats", "1"]) == 0
-    row = json.loads(capsys.readouterr().out)["rows"][0]
-    assert {
-        "width",
-        "supervised_ms",
-        "cnt_stacked_ms",
-        "cnt_loop_ms",
-        "critic_ms",
-        "ratio_stacked",
-        "ratio_loop",
-    } <= set(row)
-    assert row["width"] == 8 and row["cnt_stacked_ms"] > 0
+@pytest.mark.parametrize("name, detail, expected", [
+    ("fake", "checkpoint saved to /runs/x/ck.pt",
+     "cntrain: interrupted; rerun the same command with --resume to continue from /runs/x/ck.pt"),
+    ("fake", "", "cntrain: interrupted; rerun the same command with --resume to continue"),
+    ("fake-noresume", "checkpoint saved to /runs/x/ck.pt",
+     "cntrain: interrupted (checkpoint saved to /runs/x/ck.pt)"),
+    ("fake-noresume", "", "cntrain: interrupted (no checkpoint yet)"),
+    ("fake --overwrite", "checkpoint saved to /r/ck.pt",
+     "cntrain: interrupted; rerun the same command with --resume in place of --overwrite to continue from "
+     "/r/ck.pt"),
+])
+def test_ctrl_c_prints_one_line_and_advises_resume_only_where_there_is_one(
+    fake: None, tmp_path: Path, capsys: pytest.CaptureFixture[str], name: str, detail: str, expected: str
+) -> None:
+    name, *more = name.split()
+    args = ["reproduce", name, *more, "--out", str(tmp_path / "r"), "--ctrl-c", "--detail", detail]
+    assert main(args) == 130
+    assert capsys.readouterr().err == expected + "\n"
 
 
-def test_bench_bad_widths(capsys: pytest.CaptureFixture[str]) -> None:
-    assert main(["bench", "step", "--widths", "a,b"]) == 2
+def test_missing_tyro_names_the_paper_extra(monkeypatch: pytest.MonkeyPatch,
+                                            capsys: pytest.CaptureFixture[str]) -> None:
+    monkeypatch.setitem(sys.modules, "tyro", None)  # as if not installed
+    assert main(["reproduce", "griewank"]) == 2
+    err = capsys.readouterr().err
+    assert err == "cntrain: error: cntrain reproduce needs tyro: pip install 'cntrain[paper]'\n"
 
 
-def test_eval_pendulum_network_and_sb3_model(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    from cntrain.baselines.sb3 import train_sb3
-    from cntrain.experiments import pendulum as exp
+def test_experiment_with_a_missing_dependency_names_the_paper_extra(
+    monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    import cntrain.experiments as experiments
 
-    exp.run(
-        exp.config_for(
-            "quick",
-            out=tmp_path / "p",
-            hidden=(8,),
-            max_steps=20,
-            eval_every=10,
-            n_val=16,
-            batch_size=16,
-            quiet=True,
-            episodes=(2,),
-            methods=("cnt",),
-        )
-    )
-    capsys.readouterr()
-    assert (
-        main(
-            [
-                "eval",
-                "pendulum",
-                "--checkpoint",
-                str(tmp_path / "p/checkpoints/cnt.pt"),
-                "--episodes",
-                "3",
-                "--eval-seed",
-                "5",
-            ]
-        )
-        == 0
-    )
-    doc = json.loads(capsys.readouterr().out)
-    assert doc["episodes"] == 3 and doc["apply"] == 5 and doc["mean"] < 0
-    args = ["eval", "pendulum", "--checkpoint", str(tmp_path / "p/checkpoints/cnt.pt"), "--episodes", "3",
-            "--eval-seed", "5", "--rollout", "--rollout-candidates", "4"]
-    assert main(args) == 0
-    rolled = json.loads(capsys.readouterr().out)
-    assert rolled["rollout"] == {"candidates": 4, "sigma": 1.5, "base_apply": 5} and rolled["apply"] == 5
-    assert rolled["mean"] >= doc["mean"] - 1.0
-    assert main([*args, "--rollout-sigma", "-1"]) == 2
-    assert "sigma must be a finite std" in capsys.readouterr().err
-    train_sb3("sac", steps=50, save=tmp_path / "sac.zip")
-    assert main(["eval", "pendulum", "--checkpoint", str(tmp_path / "sac.zip"), "--episodes", "2"]) == 0
-    assert json.loads(capsys.readouterr().out)["apply"] == 1
+    real = experiments.importlib.import_module
+
+    def no_gymnasium(name: str) -> Any:
+        if name == "cntrain.experiments.pendulum":  # as if it imported gymnasium, not installed
+            raise ModuleNotFoundError("No module named 'gymnasium'", name="gymnasium")
+        return real(name)
+
+    monkeypatch.setattr(experiments.importlib, "import_module", no_gymnasium)
+    assert main(["reproduce", "pendulum"]) == 2
+    assert capsys.readouterr().err == (
+        "cntrain: error: cntrain reproduce pendulum needs gymnasium: pip install 'cntrain[paper]'\n")
 
 
-def test_eval_pendulum_errors(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    assert main(["eval", "pendulum", "--checkpoint", str(tmp_path / "none.pt")]) == 2
-    assert "does not exist" in capsys.readouterr().err
-    assert main(["eval", "pendulum", "--checkpoint", str(tmp_path / "none.pt"), "--episodes", "0"]) == 2
-    assert "--episodes" in capsys.readouterr().err
-def test_reproduce_ik_sizes_comma_list(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    args = ["reproduce", "ik", "--budget", "quick", "--out", str(tmp_path / "r"), "--sizes", "8,4",
-            "--depth", "1",
-            "--max-steps", "10", "--eval-every", "10", "--baseline-steps", "5", "--ensemble-steps", "5",
-            "--ensemble-parts", "2", "--n-val", "20", "--n-test", "30", "--n-paper-test", "10",
-            "--jacobian-retries", "1", "--jacobian-iterations", "5", "--quiet"]
-    assert main(args) == 0
+def test_other_commands_name_the_extra_of_a_missing_module(monkeypatch: pytest.MonkeyPatch,
+                                                           capsys: pytest.CaptureFixture[str]) -> None:
+    def missing(name: str) -> Any:
+        def command(what: str, args: list[str]) -> int:
+            raise ModuleNotFoundError(f"No module named {name!r}", name=name)
+        return command
+
+    monkeypatch.setattr(cli, "_eval", missing("stable_baselines3.common"))
+    assert main(["eval", "pendulum"]) == 2
+    assert capsys.readouterr().err == (
+        "cntrain: error: cntrain eval pendulum needs stable-baselines3: pip install 'cntrain[paper]'\n")
+    monkeypatch.setattr(cli, "_eval", missing("cntrain.no_such_module"))  # our own: a bug, not an extra
+    with pytest.raises(ModuleNotFoundError):
+        main(["eval", "pendulum"])
+
+
+# -- real experiments: each test names the one it runs --------------------------------------------
+
+GRIEWANK_TINY = ["--hidden", "8", "8", "--max-steps", "60", "--eval-every", "30", "--n-val", "100",
+                 "--n-test", "200", "--quiet"]
+
+
+def test_reproduce_griewank(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """Experiment: griewank (a 60-step run)."""
+    assert main(["reproduce", "griewank", "--budget", "quick", "--out", str(tmp_path / "r"),
+                 *GRIEWANK_TINY]) == 0
+    out = capsys.readouterr().out
+    assert "theta_1" in out and "results.json" in out
     doc = json.loads((tmp_path / "r" / "results.json").read_text())
-    assert doc["config"]["sizes"] == [8, 4] and "theta3@4" in doc["rows"] and "ensemble@8" in doc["rows"]
-    assert "Inverse kinematics" in capsys.readouterr().out
+    assert doc["config"]["max_steps"] == 60 and doc["budget"] == "quick"
 
 
-def test_reproduce_fk_tiny(tmp_path: Path) -> None:
-    assert main(["reproduce", "fk", "--budget", "quick", "--out", str(tmp_path / "r"), "--hidden", "8",
-                 "--max-steps", "20", "--eval-every", "10", "--n-val", "20", "--n-test", "30",
-                 "--quiet"]) == 0
-    doc = json.loads((tmp_path / "r" / "results.json").read_text())
-    assert set(doc["rows"]) == {"phi", "theta1", "theta2", "theta3"} and doc["unit"] == "cm"
+@pytest.mark.parametrize("args, msg", [
+    (["--lr", "0"], "--lr"),
+    (["--n-networks", "1"], "n-networks"),
+    (["--batch-size", "0"], "batch-size"),
+])
+def test_griewank_validation_exits_2_before_any_work(tmp_path: Path, capsys: pytest.CaptureFixture[str],
+                                                     args: list[str], msg: str) -> None:
+    """Experiment: griewank (its checks, before training)."""
+    code = main(["reproduce", "griewank", "--out", str(tmp_path / "r"), *GRIEWANK_TINY, *args])
+    err = capsys.readouterr().err.strip()
+    assert code == 2 and msg in err and "\n" not in err
+    assert not (tmp_path / "r").exists()
+
+
+def test_existing_out_exit_2(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """Experiment: griewank (the shared output folder rule)."""
+    (tmp_path / "r").mkdir()
+    (tmp_path / "r" / "x").write_text("")
+    assert main(["reproduce", "griewank", "--out", str(tmp_path / "r"), *GRIEWANK_TINY]) == 2
+    assert "--overwrite" in capsys.readouterr().err
 
 
 @pytest.mark.parametrize("args, msg", [
@@ -163,47 +274,58 @@ def test_reproduce_fk_tiny(tmp_path: Path) -> None:
 ])
 def test_kinematics_cli_errors(tmp_path: Path, capsys: pytest.CaptureFixture[str], args: list[str],
                                msg: str) -> None:
+    """Experiments: ik and fk (their URDF checks, before training)."""
     assert main([*args, *(["--out", str(tmp_path / "r")] if args[0] == "reproduce" else [])]) == 2
     assert msg in capsys.readouterr().err
-DRUM_TINY = ["--hidden", "8", "--max-steps", "4", "--eval-every", "2", "--n-train-rhythms", "2",
-             "--n-val-rhythms", "1", "--n-test-random", "1", "--n-test-metric", "1",
-             "--test-duration-ms", "1000", "--replay-rounds", "0", "--batch-size", "16",
-             "--plot-from-s", "0", "--quiet"]
 
 
-def test_reproduce_drum(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    (tmp_path / "perf.txt").write_text("250\n600\n")
-    args = ["reproduce", "drum", "--budget", "quick", "--out", str(tmp_path / "r"), "--rhythm-file",
-            str(tmp_path / "perf.txt"), *DRUM_TINY]
+# -- bench and eval ----------------------------------------------------------------------------------
+
+def test_bench_step(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["bench", "step", "--widths", "8", "--repeats", "1"]) == 0
+    row = json.loads(capsys.readouterr().out)["rows"][0]
+    keys = {"width", "supervised_ms", "cnt_stacked_ms", "cnt_loop_ms", "critic_ms", "ratio_stacked",
+            "ratio_loop"}
+    assert keys <= set(row) and row["width"] == 8 and row["backend_stacked"] == "fused"
+    assert row["ratio_stacked"] == pytest.approx(row["cnt_stacked_ms"] / row["supervised_ms"])
+
+
+def test_bench_bad_widths(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["bench", "step", "--widths", "a,b"]) == 2
+    assert "--widths must be comma-separated integers" in capsys.readouterr().err
+
+
+def test_eval_pendulum_network_and_sb3_model(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """A saved (untrained) policy and an SB3 model through ``cntrain eval pendulum``."""
+    from cntrain.baselines.sb3 import train_sb3
+    from cntrain.tasks import pendulum as task
+
+    torch.manual_seed(0)
+    net = task.make_policy(hidden=(8,), horizon=25)
+    cntrain.save_network(tmp_path / "net.pt", net)
+    args = ["eval", "pendulum", "--checkpoint", str(tmp_path / "net.pt"), "--episodes", "3",
+            "--eval-seed", "5"]
     assert main(args) == 0
-    assert "scripted" in capsys.readouterr().out
-    assert json.loads((tmp_path / "r" / "results.json").read_text())["config"]["max_steps"] == 4
+    doc = json.loads(capsys.readouterr().out)
+    assert {"checkpoint", "apply", "eval_seed", "mean", "std", "episodes"} <= set(doc)
+    assert (doc["episodes"], doc["apply"], doc["eval_seed"]) == (3, 5, 5)
+    returns = task.run_episodes(task.network_planner(net), range(5, 8), apply=5)[0]  # the same episodes
+    assert doc["mean"] == pytest.approx(float(np.mean(returns)))
+    assert doc["std"] == pytest.approx(float(np.std(returns)))
+    assert main([*args, "--rollout", "--rollout-candidates", "4"]) == 0
+    rolled = json.loads(capsys.readouterr().out)
+    assert rolled["rollout"] == {"candidates": 4, "sigma": 1.5, "base_apply": 5} and rolled["apply"] == 5
+    assert main([*args, "--rollout", "--rollout-sigma", "-1"]) == 2
+    assert "sigma must be a finite std" in capsys.readouterr().err
+    assert main([*args, "--apply", "7"]) == 2  # 7 does not divide the 200-step episode
+    assert "--apply 7" in capsys.readouterr().err
+    train_sb3("sac", steps=50, save=tmp_path / "sac.zip")
+    assert main(["eval", "pendulum", "--checkpoint", str(tmp_path / "sac.zip"), "--episodes", "2"]) == 0
+    assert json.loads(capsys.readouterr().out)["apply"] == 1
 
 
-def test_reproduce_drum_recipe_applies_before_the_other_flags(tmp_path: Path,
-                                                             capsys: pytest.CaptureFixture[str]) -> None:
-    (tmp_path / "perf.txt").write_text("250\n600\n")
-    args = ["reproduce", "drum", "--budget", "quick", "--recipe", "recommended", "--aim-ms", "-2",
-            "--out", str(tmp_path / "r"), "--rhythm-file", str(tmp_path / "perf.txt"), *DRUM_TINY]
-    assert main(args) == 0
-    assert "recipe `recommended`" in capsys.readouterr().out  # table.md names it
-    cfg = json.loads((tmp_path / "r" / "results.json").read_text())["config"]
-    assert (cfg["recipe"], cfg["corners"], cfg["explore_sigma"]) == ("recommended", True, 2.0)
-    assert cfg["headroom"] == 1.5
-    assert (cfg["aim_ms"], cfg["max_steps"], cfg["batch_size"]) == (-2.0, 4, 16)  # the flags given win
-
-
-def test_reproduce_drum_unknown_recipe_exits_2(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    assert main(["reproduce", "drum", "--recipe", "best", "--out", str(tmp_path / "r"), *DRUM_TINY]) == 2
-    assert "--recipe" in capsys.readouterr().err
-    assert not (tmp_path / "r").exists()
-
-
-def test_reproduce_drum_bad_rhythm_file_exits_2_naming_the_line(tmp_path: Path,
-                                                                capsys: pytest.CaptureFixture[str]) -> None:
-    (tmp_path / "perf.txt").write_text("250\n600\n550\n")
-    code = main(["reproduce", "drum", "--out", str(tmp_path / "r"), "--rhythm-file",
-                 str(tmp_path / "perf.txt"), *DRUM_TINY])
-    err = capsys.readouterr().err
-    assert code == 2 and "line 3: onset 550 ms comes before the previous onset 600 ms" in err
-    assert not (tmp_path / "r").exists()
+def test_eval_pendulum_errors(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["eval", "pendulum", "--checkpoint", str(tmp_path / "none.pt")]) == 2
+    assert "does not exist" in capsys.readouterr().err
+    assert main(["eval", "pendulum", "--checkpoint", str(tmp_path / "none.pt"), "--episodes", "0"]) == 2
+    assert "--episodes" in capsys.readouterr().err

@@ -1,9 +1,10 @@
 """``cntrain bench step``: milliseconds per training step, supervised vs CNT.
 
 One step = forward, loss, backward, Adam update, at batch 256, depth 3, 1 input,
-1 output (the Griewank shape).  CNT is timed three ways: the stacked/fused trio
-(the trainer's default), a loop of 3 networks (``backend="loop"``), and the
-critic alone (its cost is inside the CNT step times and reported apart).
+1 output (the Griewank shape).  CNT is timed three ways with the trainer's public
+:meth:`~cntrain.CollaborativeTrainer.train_step` (the step ``fit`` runs): the stacked/fused
+trio (the trainer's default), a loop of 3 networks (``backend="loop"``), and the critic alone
+(its cost is inside the CNT step times and reported apart).
 """
 
 from __future__ import annotations
@@ -63,8 +64,8 @@ def _row(width: int, x: torch.Tensor, repeats: int, warmup: int, seed: int) -> d
     y3 = stacked.ensemble(x).detach()
     ms = time_ms({
         "supervised_ms": supervised,
-        "cnt_stacked_ms": lambda: stacked._step(x, 10**9),
-        "cnt_loop_ms": lambda: loop._step(x, 10**9),
+        "cnt_stacked_ms": lambda: stacked.train_step(x),
+        "cnt_loop_ms": lambda: loop.train_step(x),
         "critic_ms": lambda: call_critic(task.critic, x, y3),
     }, repeats, warmup)
     return {

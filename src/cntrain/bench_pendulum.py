@@ -5,7 +5,7 @@ dynamics inside the CNT critic (``[3, 256, 25]`` torque plans per call) against
 ``gym_steps_per_s``, gymnasium's ``Pendulum-v1`` stepped one env at a time.
 (b) ``cnt_time_to_150_s`` / ``ddpg_time_to_150_s``: training wall seconds until the
 100-episode mean return (reset seeds ``eval_seed..eval_seed+99``) reaches -150, for
-CNT (the quick-budget recipe and its episode-based selection) and SB3 DDPG (zoo settings).  The
+CNT (the quick-budget recipe, networks kept by simulated episodes) and SB3 DDPG (zoo settings).  The
 evaluations themselves are not counted; ``None`` means the budget ran out first.  With several
 training ``seeds`` both methods are trained once per seed; the two headline keys are then the
 lower median over the seeds (a seed that never reaches the target counts as slowest) and
@@ -17,19 +17,24 @@ from __future__ import annotations
 import time
 from typing import Any
 
-import gymnasium as gym
 import numpy as np
 import torch
 
 from .core.trainer import CollaborativeTrainer
-from .experiments.common import explore_checks
-from .experiments.pendulum import cnt_schedule_steps, config_for, fit_selecting_by_episodes
+from .experiments.common import derive_seed, explore_checks
 from .tasks import pendulum as task
 
 __all__ = ["bench_pendulum", "lower_median"]
 
+# The quick budget of ``cntrain reproduce pendulum`` (paper recipe): steps, evaluation period,
+# validation episodes, Adam's cosine sweeps from LR to LR_FINAL, batch, 25 planned / 5 applied.
+QUICK_STEPS, EVAL_EVERY, VAL_EPISODES = 40_000, 2000, 500
+LR, LR_FINAL, BATCH, APPLY = 1e-3, 5e-5, 256, 5
+
 
 def _throughput(seconds: float) -> tuple[float, float]:
+    import gymnasium as gym
+
     critic = task.make_critic()
     x = task.sample_states(256, torch.Generator().manual_seed(0))
     y = torch.rand(3, 256, 25) * 4 - 2
@@ -55,33 +60,34 @@ def _mean100(planner: task.Planner, apply: int, eval_seed: int) -> float:
 
 def _cnt_time(target: float, eval_seed: int, seed: int, explore_sigma: float = 0.0, explore_samples: int = 1
               ) -> tuple[float | None, list[list[float]]]:
-    """The quick-budget recipe with its episode-based selection (``select_by="episodes"``):
-    after every selection chunk the network chosen so far is scored in the real env.  The
-    clock counts training and that selection, not the real-env scoring.  ``explore_sigma`` /
+    """The quick-budget recipe of ``cntrain reproduce pendulum``: each network kept at its best
+    return over simulated validation episodes (the trainer's ``val_score``); after every
+    evaluation period the network chosen so far is scored in the real env.  The clock counts
+    training and that selection, not the real-env scoring.  ``explore_sigma`` /
     ``explore_samples``: the trainer's exploration noise and its draws per network (beyond the
-    paper; 0 / 1 = the recipe as published here)."""
-    cfg = config_for("quick", seed=seed, explore_sigma=explore_sigma, explore_samples=explore_samples)
+    paper; 0 / 1 = the paper's recipe)."""
+    t = task.task()
+    gen = torch.Generator().manual_seed(derive_seed(seed, "pendulum_val_episodes"))
+    x0 = task.reset_states(VAL_EPISODES, gen)
     trainer = CollaborativeTrainer(
-        lambda: task.make_policy(cfg.hidden, cfg.horizon), task.make_critic(), lr=cfg.lr,
-        batch_size=cfg.batch_size, seed=cfg.seed, lr_schedule=cfg.lr_schedule, lr_final=cfg.lr_final,
-        schedule_steps=cnt_schedule_steps(cfg), quiet=True, explore_sigma=cfg.explore_sigma,
-        explore_samples=cfg.explore_samples,
+        t.make_network, t.critic, lr=LR, batch_size=BATCH, seed=seed, lr_final=LR_FINAL,
+        lr_schedule=task.chunked_cosine(LR, LR_FINAL, EVAL_EVERY, QUICK_STEPS), quiet=True,
+        selection="best", val_score=task.episode_val_score(x0, APPLY), explore_sigma=explore_sigma,
+        explore_samples=explore_samples,
     )
-    x_val = task.sample_states(cfg.n_val, torch.Generator().manual_seed(1_000_003 + cfg.seed))
+    x_val = x0  # unused: val_score scores the networks
     trace: list[list[float]] = []
-    spent = [0.0]  # real-env scoring seconds, taken off the clock
+    spent = 0.0  # real-env scoring seconds, taken off the clock
     t0 = time.perf_counter()
-
-    def score(net: torch.nn.Module) -> bool:
+    for stop in range(EVAL_EVERY, QUICK_STEPS + 1, EVAL_EVERY):
+        res = trainer.fit(t.sample, max_steps=stop, val_inputs=x_val, eval_every=EVAL_EVERY, patience=None)
         t_eval = time.perf_counter()
-        mean = _mean100(task.network_planner(net), cfg.apply, eval_seed)
-        trace.append([t_eval - t0 - spent[0], mean])
-        spent[0] += time.perf_counter() - t_eval
-        return mean >= target
-
-    fit_selecting_by_episodes(cfg, trainer, x_val, after_chunk=score)
-    hit = [t for t, m in trace if m >= target]
-    return (hit[0] if hit else None), trace
+        mean = _mean100(task.network_planner(res.network), APPLY, eval_seed)
+        trace.append([t_eval - t0 - spent, mean])
+        spent += time.perf_counter() - t_eval
+        if mean >= target:
+            return trace[-1][0], trace
+    return None, trace
 
 
 def _ddpg_time(target: float, eval_seed: int, every: int, seed: int

@@ -1,8 +1,12 @@
-"""Command line: ``cntrain reproduce <experiment>``, ``cntrain eval pendulum``, ``cntrain bench <what>``.
+"""Command line: ``cntrain reproduce <experiment>``, ``cntrain eval pendulum``, ``cntrain bench <what>``,
+``cntrain ik solve``.
 
-Experiment flags are generated from the experiment's config dataclass (tyro);
-``--budget`` (and, for pendulum and drum, ``--recipe``) picks the preset the other flags
-start from.  Bad arguments exit with status 2 and a one-line message; Ctrl-C saves a checkpoint and exits 130.
+Experiment flags are generated from the experiment's config dataclass (tyro, in the ``paper``
+extra); ``--budget`` (and, where the experiment has named recipes, ``--recipe``) picks the preset
+the other flags start from.  Bad arguments and a missing optional dependency exit with status 2 and
+a one-line message; Ctrl-C saves a checkpoint and exits 130.  Experiments, tyro and the task
+modules are imported only by the command that needs them, so ``cntrain --help`` costs little more
+than importing torch.
 """
 
 from __future__ import annotations
@@ -13,24 +17,17 @@ import io
 import json
 import re
 import sys
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from pathlib import Path
+from types import ModuleType
 from typing import Any
 
-import torch
-import tyro
-
+from . import __version__
+from ._extras import MissingExtraError, extra_for, require_extra
 from .core.checkpoint import atomic_write_text
-from .experiments import drum, fk, griewank, ik, pendulum
+from .experiments import EXPERIMENTS, load_experiment
 
-# name -> (config class, preset builder, runner)
-EXPERIMENTS: dict[str, tuple[type, Callable[..., Any], Callable[[Any], dict[str, Any]]]] = {
-    "griewank": (griewank.GriewankConfig, griewank.config_for, griewank.run),
-    "pendulum": (pendulum.PendulumConfig, pendulum.config_for, pendulum.run),
-    "fk": (fk.FKConfig, fk.config_for, fk.run),
-    "ik": (ik.IKConfig, ik.config_for, ik.run),
-    "drum": (drum.DrumExperimentConfig, drum.config_for, drum.run),
-}
+__all__ = ["main"]
 
 
 def _flag(args: Sequence[str], flag: str, default: str) -> str:
@@ -60,7 +57,7 @@ def _split_lists(args: list[str]) -> list[str]:
     return out
 
 
-def _parse(cls: type, args: list[str], default: Any, prog: str) -> Any:
+def _parse(tyro: ModuleType, cls: type, args: list[str], default: Any, prog: str) -> Any:
     """tyro parsing, with its boxed error messages turned into one line (exit 2)."""
     args = _split_lists(args)
     captured = io.StringIO()
@@ -79,14 +76,45 @@ def _parse(cls: type, args: list[str], default: Any, prog: str) -> Any:
         raise ValueError(f"{detail} (see {prog} --help)") from None
 
 
+def _experiment_list() -> str:
+    """The registered experiments with their one-line summaries."""
+    width = max(len(name) for name in EXPERIMENTS)
+    rows = [f"  {name:<{width}}  {summary}" for name, (_, _, summary) in EXPERIMENTS.items()]
+    return "experiments:\n" + "\n".join(rows)
+
+
+REPRODUCE_USAGE = "usage: cntrain reproduce EXPERIMENT [--budget quick|paper] [FLAGS]"
+
+
+def _reproduce_help() -> str:
+    return (f"{REPRODUCE_USAGE}\n\nRun one of the paper's experiments and write results.json, "
+            f"table.md and plots into --out.\n\n{_experiment_list()}\n\n"
+            "The flags of one experiment: cntrain reproduce EXPERIMENT --help")
+
+
+def _interrupted(cfg: Any, detail: str, args: list[str]) -> str:
+    """The one line printed on Ctrl-C: where the run was saved and how to continue it."""
+    saved = re.match(r"checkpoint saved to (.+)", detail)
+    if hasattr(cfg, "resume") and (saved or not detail):
+        where = f" from {saved.group(1)}" if saved else ""
+        flag = "--resume in place of --overwrite" if "--overwrite" in args else "--resume"
+        return f"cntrain: interrupted; rerun the same command with {flag} to continue{where}"
+    return f"cntrain: interrupted ({detail or 'no checkpoint yet'})"
+
+
 def _reproduce(name: str, args: list[str]) -> int:
-    cls, preset, runner = EXPERIMENTS[name]
-    base = cls()
-    # presets the other flags start from: the budget, then (pendulum, drum) a named recipe
+    tyro = require_extra("tyro", "paper", "cntrain reproduce")
+    exp = load_experiment(name)
+    base = exp.config()
+    # presets the other flags start from: the budget, then (where it has them) a named recipe
     recipe = {"recipe": _flag(args, "--recipe", base.recipe)} if hasattr(base, "recipe") else {}
-    default = preset(_flag(args, "--budget", base.budget), **recipe)
-    cfg = _parse(cls, args, default, f"cntrain reproduce {name}")
-    results = runner(cfg)
+    default = exp.config_for(_flag(args, "--budget", base.budget), **recipe)
+    cfg = _parse(tyro, exp.config, args, default, f"cntrain reproduce {name}")
+    try:
+        results = exp.run(cfg)
+    except KeyboardInterrupt as exc:
+        print(_interrupted(cfg, str(exc), args), file=sys.stderr)
+        return 130
     out = Path(cfg.out)
     print((out / "table.md").read_text())
     print(f"results: {out / 'results.json'}  plots: {out}/*.png  wall: {results['wall_s']:.1f} s")
@@ -180,6 +208,8 @@ def _bench_pendulum(args: list[str]) -> int:
 
 
 def _eval(what: str, args: list[str]) -> int:
+    import torch
+
     from .tasks import pendulum as task
 
     p = argparse.ArgumentParser(
@@ -241,38 +271,62 @@ def _eval(what: str, args: list[str]) -> int:
     return 0
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    argv = list(sys.argv[1:] if argv is None else argv)
-    parser = argparse.ArgumentParser(prog="cntrain", description="Collaborative Network Training")
-    sub = parser.add_subparsers(dest="command", required=True)
-    rep = sub.add_parser("reproduce", help="reproduce a table of the paper", add_help=False)
-    rep.add_argument("experiment", choices=sorted(EXPERIMENTS))
-    bench = sub.add_parser("bench", help="performance benchmarks", add_help=False)
+def _missing_module(exc: ModuleNotFoundError, command: str) -> str | None:
+    """The one-line message for an optional dependency that is not installed (None: not one)."""
+    name = exc.name or ""
+    if not name or name.split(".")[0] == "cntrain":
+        return None  # a bug of ours, not a missing extra
+    package, extra = extra_for(name)
+    return f"{command} needs {package}: pip install 'cntrain[{extra}]'"
+
+
+def _parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="cntrain", description="Collaborative Network Training (Bretan et al., AAMAS 2019)",
+        epilog="the paper's experiments need the paper extra: pip install 'cntrain[paper]'",
+    )
+    parser.add_argument("--version", action="version", version=f"cntrain {__version__}")
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    rep = sub.add_parser("reproduce", help=f"reproduce a table of the paper: {', '.join(EXPERIMENTS)}",
+                         add_help=False)
+    rep.add_argument("experiment", nargs="?", choices=sorted(EXPERIMENTS))
+    bench = sub.add_parser("bench", help="performance benchmarks: step | ik | pendulum", add_help=False)
     bench.add_argument("what", choices=["step", "ik", "pendulum"])
-    ev = sub.add_parser("eval", help="score a saved policy", add_help=False)
+    ev = sub.add_parser("eval", help="score a saved policy: pendulum", add_help=False)
     ev.add_argument("what", choices=["pendulum"])
-    ik_cmd = sub.add_parser("ik", help="use a trained IK network", add_help=False)
+    ik_cmd = sub.add_parser("ik", help="use a trained IK network: solve", add_help=False)
     ik_cmd.add_argument("what", choices=["solve"])
-    ns, rest = parser.parse_known_args(argv[:2])
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run the command line ``argv`` (default: ``sys.argv[1:]``); returns the exit status."""
+    argv = list(sys.argv[1:] if argv is None else argv)
+    ns, rest = _parser().parse_known_args(argv[:2])
     rest += argv[2:]
     try:
         if ns.command == "reproduce":
+            if ns.experiment is None:  # `cntrain reproduce --help`, or no experiment named
+                asked = bool({"-h", "--help"} & set(rest))
+                print(_reproduce_help(), file=sys.stdout if asked else sys.stderr)
+                return 0 if asked else 2
             return _reproduce(ns.experiment, rest)
         if ns.command == "eval":
             return _eval(ns.what, rest)
         if ns.command == "ik":
             return _ik(ns.what, rest)
         return _bench(ns.what, rest)
-    except (ValueError, FileNotFoundError) as exc:
+    except (ValueError, FileNotFoundError, MissingExtraError) as exc:
         print(f"cntrain: error: {exc}", file=sys.stderr)
         return 2
-    except KeyboardInterrupt as exc:
-        print(
-            f"cntrain: interrupted ({exc or 'no checkpoint yet'}); rerun with --resume to continue",
-            file=sys.stderr,
-        )
-        hint = "" if "--overwrite" in str(exc) else "; rerun with --resume to continue"
-        print(f"cntrain: interrupted ({exc or 'no checkpoint yet'}){hint}", file=sys.stderr)
+    except ModuleNotFoundError as exc:
+        message = _missing_module(exc, " ".join(["cntrain", *argv[:2]]))
+        if message is None:
+            raise
+        print(f"cntrain: error: {message}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("cntrain: interrupted", file=sys.stderr)
         return 130
 
 

@@ -50,6 +50,7 @@ class Affine(nn.Module):
         return v if isinstance(v, float) else torch.tensor(v, dtype=like.dtype, device=like.device)
 
     def forward(self, x: Tensor) -> Tensor:
+        """``x * scale + shift``, element-wise over the last dimension."""
         return x * self._as(self.scale, x) + self._as(self.shift, x)
 
     def grad_from_output(self, out: Tensor) -> Tensor | float:
@@ -57,4 +58,5 @@ class Affine(nn.Module):
         return self._as(self.scale, out)
 
     def extra_repr(self) -> str:
+        """``scale=..., shift=...`` in the module's printout."""
         return f"scale={self.scale}, shift={self.shift}"

@@ -16,9 +16,9 @@ def test_oracle_improves_the_pendulum_return() -> None:
         lr=3e-3,
         quiet=True,
     )
-    first, best = res.history.val_score[0][0], res.best_val
-    torch.manual_seed(0)
+    torch.manual_seed(0)  # the oracle's initialisation for seed 0
     with torch.no_grad():
         init = float(pend.rollout(x_val, pend.make_policy(horizon=10)(x_val))[0].mean())
-    assert best > first and best > init + 5
+    # measured: untrained -59.7, best -51.3 (an 8.4 gain); the validation score is the same return
+    assert res.best_val > init + 5 and res.best_val == max(row[0] for row in res.history.val_score)
     assert res.steps == 300 and res.stop_reason == "max_steps"

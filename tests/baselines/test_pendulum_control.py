@@ -49,44 +49,6 @@ def test_cem_plans_beat_zero_and_random_plans_and_are_seeded() -> None:
     np.testing.assert_array_equal(plan, cem(obs, 0))
 
 
-def test_dp_terminal_value_is_the_value_with_that_many_steps_to_go() -> None:
-    dp = DPController(n_theta=40, n_speed=41, n_torques=5, steps=30)
-    obs = pend.sample_states(16, torch.Generator().manual_seed(2)).numpy()
-    th, w = pend.obs_to_state(torch.as_tensor(obs))
-    np.testing.assert_allclose(dp.terminal(10)(th, w).numpy(), dp.value(obs, 20), rtol=1e-6)
-    critic = pend.make_critic(terminal=dp.terminal(10))
-    y = torch.rand(2, 16, 25) * 4 - 2
-    total, th2, w2 = pend.rollout(torch.as_tensor(obs), y)
-    torch.testing.assert_close(critic(torch.as_tensor(obs), y), total + dp.terminal(10)(th2, w2).float())
-    with pytest.raises(ValueError, match="steps_to_go"):
-        dp.terminal(31)
-
-
-def test_warm_cem_never_returns_worse_than_continuing_its_last_plan() -> None:
-    obs = pend.sample_states(6, torch.Generator().manual_seed(4)).numpy()
-    warm = CEMPlanner(population=200, elites=20, iterations=6, seed=1, warm_start=True)
-    first = warm(obs, 0)
-    # at t = 0 there is no last plan: the zero plan (kept in the population) is the floor
-    x = torch.as_tensor(obs, dtype=torch.float64)
-    first_ret = pend.rollout(x, torch.as_tensor(first, dtype=torch.float64))[0]
-    zero_ret = pend.rollout(x, torch.zeros(6, 25, dtype=torch.float64))[0]
-    assert bool((first_ret >= zero_ret - 1e-4).all())
-    # apply 5 torques of the plan, query again: the shifted plan (zeros appended) is a floor
-    th, w = pend.obs_to_state(x)
-    for k in range(5):
-        th, w, _ = pend.step(th, w, torch.as_tensor(first[:, k], dtype=torch.float64))
-    nxt = pend.state_to_obs(th, w)
-    shifted = np.concatenate([first[:, 5:], np.zeros((6, 5), np.float32)], axis=1)
-    warm.population, warm.elites, warm.iterations = 4, 2, 1  # a search too weak to match it alone
-    second = warm(nxt.numpy(), 5)
-    floor = pend.rollout(nxt, torch.as_tensor(shifted, dtype=torch.float64))[0]
-    got = pend.rollout(nxt, torch.as_tensor(second, dtype=torch.float64))[0]
-    assert bool((got >= floor - 1e-4).all())
-    # a new episode (t = 0) forgets the last plan: the same answer as a fresh planner's
-    fresh = CEMPlanner(population=4, elites=2, iterations=1, seed=1, warm_start=True)
-    np.testing.assert_array_equal(warm(obs, 0), fresh(obs, 0))
-
-
 def test_dp_greedy_plan_follows_the_greedy_policy_open_loop() -> None:
     dp = DPController(n_theta=40, n_speed=41, n_torques=5, steps=30)
     obs = pend.sample_states(6, torch.Generator().manual_seed(5)).numpy()

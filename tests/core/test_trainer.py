@@ -140,8 +140,9 @@ def test_explore_samples_keep_each_networks_best_draw_as_a_plain_loop_would() ->
     x = sampler(64, torch.Generator().manual_seed(1))
     y = t.ensemble(x).detach()  # [3, 64, 1]
     state = t.gen.get_state()
-    scored, scores, n_bad = t._explore(x, y)
-    assert calls == [(12, 64, 1)] and n_bad == 0 and scored.shape == y.shape and scores.shape == (3, 64)
+    scored, scores = t._explore(x, y)
+    assert calls == [(12, 64, 1)] and t.state.nonfinite_count == 0
+    assert scored.shape == y.shape and scores.shape == (3, 64)
     t.gen.set_state(state)
     draws = y.unsqueeze(0) + 0.5 * torch.randn((4, 3, 64, 1), generator=t.gen)  # the same draws
     for n in range(3):
@@ -161,7 +162,7 @@ def test_one_explore_sample_is_the_plain_noise_and_more_still_learn(tmp_path: Pa
     x = sampler(64, torch.Generator().manual_seed(1))
     y = t.ensemble(x).detach()
     state = t.gen.get_state()
-    scored, scores, _ = t._explore(x, y)
+    scored, scores = t._explore(x, y)
     t.gen.set_state(state)
     assert torch.equal(scored, y + 0.05 * torch.randn(y.shape, generator=t.gen))
     assert torch.equal(scores, critic(x, scored))

@@ -32,3 +32,17 @@ def test_explore_checks_need_noise_for_more_than_one_draw() -> None:
                                  (0.3, 0, "--explore-samples")]:
         failed = [msg for ok, msg in explore_checks(sigma, samples) if not ok]
         assert len(failed) == 1 and failed[0].startswith(flag)
+
+
+@pytest.mark.parametrize("name, cls, out", [("griewank", "GriewankConfig", "runs/griewank"),
+                                            ("fk", "FKConfig", "runs/fk"), ("ik", "IKConfig", "runs/ik")])
+def test_kinematics_and_griewank_configs_share_the_run_options(name: str, cls: str, out: str) -> None:
+    import dataclasses
+    import importlib
+    from pathlib import Path
+
+    module = importlib.import_module(f"cntrain.experiments.{name}")
+    config = getattr(module, cls)
+    assert issubclass(config, common.RunOptions) and len(dataclasses.fields(config)) <= 30  # issue 27
+    assert config().out == Path(out) and module.config_for("quick").budget == "quick"
+    assert module.config_for("quick", resume=True).resume  # every one of them can --resume

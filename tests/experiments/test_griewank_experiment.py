@@ -4,6 +4,8 @@ from pathlib import Path
 import pytest
 import torch
 
+import cntrain
+from cntrain.core.ensemble import EnsembleAverage
 from cntrain.experiments import griewank as exp
 from cntrain.tasks import griewank as task
 
@@ -101,8 +103,9 @@ def test_quick_budget_thetas_within_25_percent_of_phi(tmp_path: Path) -> None:
 
 
 def test_phi_sees_the_same_samples_as_cnt_when_cnt_stops_on_the_plateau(tmp_path: Path) -> None:
+    # a high learning rate reaches the plateau within a few hundred steps
     cfg = exp.config_for("paper", out=tmp_path / "run", **{**TINY, "max_steps": 5000, "eval_every": 20},
-                         patience=2)
+                         patience=2, lr=3e-2)
     run = exp.run(cfg)["runs"][0]
     assert run["cnt_stop"] == "patience" and run["cnt_samples"] < 5000 * 256
     assert run["phi_samples"] == run["cnt_samples"]
@@ -114,3 +117,25 @@ def test_results_hold_the_curves_data(tmp_path: Path) -> None:
     assert set(curves) == {"phi", "theta1", "theta2", "theta3"}
     samples, values = curves["theta1"]
     assert samples[-1] == doc["runs"][0]["cnt_samples"] and len(values) == len(samples)
+
+
+@pytest.mark.parametrize("selection", ["random", "best", "ensemble"])
+def test_selection_picks_the_kept_network(tmp_path: Path, selection: str) -> None:
+    """random: the seeded draw (paper); best: the highest kept validation score; ensemble: the
+    output average, reported as an extra row and saved as the checkpoint's inference network."""
+    doc = exp.run(exp.config_for("quick", out=tmp_path / "run", selection=selection, seed=1, **TINY))
+    run = doc["runs"][0]
+    best_curve = [max(run["curves"][f"theta{i}"][1]) for i in (1, 2, 3)]
+    drawn = int(torch.randint(3, (1,), generator=torch.Generator().manual_seed(1)))
+    expected = drawn if selection == "random" else best_curve.index(max(best_curve))
+    assert run["chosen"] == f"theta{expected + 1}"
+    kept = cntrain.load(tmp_path / "run" / "checkpoints" / "cnt_seed1.pt")
+    averaged = selection == "ensemble"
+    assert ("ensemble_average" in doc["rows"]) == averaged == isinstance(kept, EnsembleAverage)
+    errors = task.abs_errors(kept, task.test_inputs(TINY["n_test"]))
+    name = "ensemble_average" if selection == "ensemble" else run["chosen"]
+    assert float(errors.mean()) == pytest.approx(doc["rows"][name]["mean"], rel=1e-6)
+    if selection == "ensemble":
+        assert "output average of the 3" in (tmp_path / "run" / "table.md").read_text()
+        average = doc["rows"]["ensemble_average"]["mean"]
+        assert all(average != doc["rows"][f"theta{i}"]["mean"] for i in (1, 2, 3))

@@ -1,5 +1,6 @@
 import math
 
+import pytest
 import torch
 
 from cntrain.tasks import griewank as task
@@ -33,14 +34,6 @@ def test_network_maps_raw_inputs() -> None:
     torch.testing.assert_close(net(x), 3.0 + 2.0 * plain(x / 600))
 
 
-def test_spread_init_places_breakpoints_in_range() -> None:
-    torch.manual_seed(0)
-    net = task.make_network((64,), input_scale=1 / 600, spread_init=True)
-    first = net[1]
-    knots = (-first.bias / first.weight.squeeze(1)).detach()
-    assert knots.abs().max() <= 1.0 and knots.std() > 0.4
-
-
 def test_abs_errors_of_exact_model_are_zero() -> None:
     class Exact(torch.nn.Module):
         def forward(self, x: torch.Tensor) -> torch.Tensor:
@@ -49,7 +42,22 @@ def test_abs_errors_of_exact_model_are_zero() -> None:
     assert float(task.abs_errors(Exact(), task.test_inputs(100)).max()) == 0.0
 
 
-def test_spread_slope_sets_first_layer_magnitude() -> None:
-    torch.manual_seed(0)
-    net = task.make_network((32,), spread_init=True, spread_slope=50.0)
-    assert torch.all(net[1].weight.abs() == 50.0)
+def test_task_bundles_table_1() -> None:
+    t = task.task((8, 8), n_test=300, test_seed=5)
+    assert t.name == "griewank" and t.paper["phi"] == {"mean": 0.125, "std": 0.022}
+    torch.testing.assert_close(t.inputs(300, 5), task.test_inputs(300, 5))
+    assert t.make_network()(torch.zeros(4, 1)).shape == (4, 1)
+    assert t.evaluate is not None
+
+    class Exact(torch.nn.Module):
+        def forward(self, x: torch.Tensor) -> torch.Tensor:
+            return task.griewank(x)
+
+    class Zero(torch.nn.Module):
+        def forward(self, x: torch.Tensor) -> torch.Tensor:
+            return torch.zeros_like(x)
+
+    assert t.evaluate(Exact()) == {"mean": 0.0, "std": 0.0, "median": 0.0, "max": 0.0}
+    f = task.griewank(task.test_inputs(300, 5))
+    assert t.evaluate(Zero())["mean"] == pytest.approx(float(f.abs().mean()))
+    assert t.evaluate(Zero())["max"] == pytest.approx(float(f.abs().max()))

@@ -124,21 +124,6 @@ def test_simulated_episodes_match_the_real_env() -> None:
     np.testing.assert_allclose(sim.numpy(), real, rtol=1e-3)
 
 
-def test_visited_states_are_the_observations_the_network_was_queried_on() -> None:
-    torch.manual_seed(0)
-    net = pend.make_policy(horizon=10)
-    obs = pend.reset_states(4, torch.Generator().manual_seed(0))
-    returns, seen = pend.visited_states(net, obs, apply=5, steps=20)
-    assert seen.shape == (4, 4, 3)
-    torch.testing.assert_close(seen[:, 0], obs)  # first query: the start
-    torch.testing.assert_close(returns, pend.simulate_episodes(net, obs, apply=5, steps=20))
-    th, thdot = pend.obs_to_state(obs.double())  # second query: after the first 5 planned torques
-    plan = net(obs).double()
-    for k in range(5):
-        th, thdot, _ = pend.step(th, thdot, plan[:, k])
-    torch.testing.assert_close(seen[:, 1], pend.state_to_obs(th, thdot).float())
-
-
 def test_reset_states_follow_gymnasium_reset_ranges() -> None:
     th, w = pend.obs_to_state(pend.reset_states(2000, torch.Generator().manual_seed(0)))
     assert float(w.abs().max()) <= 1.0 and float(th.abs().max()) <= math.pi
@@ -169,28 +154,6 @@ def test_rollout_keeps_gradients_through_the_torch_path() -> None:
     assert y.grad is not None and bool(torch.isfinite(y.grad).all()) and float(y.grad.abs().sum()) > 0
     with torch.no_grad():
         torch.testing.assert_close(pend.rollout(x, y)[0], total.detach(), rtol=1e-6, atol=1e-4)
-
-
-def test_rollout_value_is_the_base_controllers_closed_loop_return() -> None:
-    torch.manual_seed(0)
-    base = pend.make_policy()
-    obs = pend.sample_states(32, torch.Generator().manual_seed(2))
-    th, thdot = pend.obs_to_state(obs)
-    value = pend.rollout_value(base, 50)(th.view(4, 8), thdot.view(4, 8))  # any leading shape
-    assert value.shape == (4, 8)
-    expected = pend.simulate_episodes(base, obs, steps=50).float()
-    torch.testing.assert_close(value.reshape(-1), expected, rtol=1e-5, atol=1e-3)
-    with pytest.raises(ValueError, match="multiple of apply"):
-        pend.rollout_value(base, 52)
-
-
-def test_fit_value_learns_the_rollout_returns() -> None:
-    torch.manual_seed(0)
-    base = pend.make_policy()
-    value, report = pend.fit_value(base, 25, n_states=4096, fit_steps=300, batch_size=256)
-    assert report["heldout_rmse"] < 0.8 * report["target_std"]  # a constant would give the std
-    th, thdot = torch.zeros(2, 3), torch.zeros(2, 3)
-    assert value(th, thdot).shape == (2, 3)
 
 
 def test_energy_and_its_deficit_value_hand_values() -> None:
@@ -238,3 +201,42 @@ def test_simulate_planner_flies_a_network_as_simulate_episodes_does() -> None:
     torch.testing.assert_close(a, b)
     with pytest.raises(ValueError, match="divide"):
         pend.simulate_planner(pend.network_planner(net), x0, apply=3, steps=40)
+
+
+def test_chunked_cosine_sweeps_down_before_every_evaluation() -> None:
+    at = pend.chunked_cosine(1.0, 0.0, every=4, max_steps=10)
+    cos = [0.5 * (1 + math.cos(math.pi * f)) for f in (0.0, 0.25, 0.5, 0.75)]
+    assert [at(s) for s in range(4)] == pytest.approx(cos)  # chunk 1: steps 0-3 of a 4-step cosine
+    assert [at(s) for s in (4, 6)] == pytest.approx([0.5, 0.5 * (1 + math.cos(0.75 * math.pi))])  # of 8
+    assert at(8) == pytest.approx(0.5 * (1 + math.cos(0.8 * math.pi)))  # the last chunk ends at max_steps
+    assert pend.chunked_cosine(1e-3, 5e-5, 2000, 40_000)(1999) > 5e-5  # never below lr_final
+    with pytest.raises(ValueError, match="every"):
+        pend.chunked_cosine(1.0, 0.0, every=0, max_steps=10)
+
+
+def test_episode_val_score_is_each_networks_mean_simulated_return() -> None:
+    torch.manual_seed(0)
+    nets = [pend.make_policy(hidden=(8,), horizon=10).eval() for _ in range(2)]
+    x0 = pend.reset_states(6, torch.Generator().manual_seed(1))
+    scores = pend.episode_val_score(x0, apply=5)(nets)
+    assert scores == [float(pend.simulate_episodes(n, x0, apply=5).mean()) for n in nets]
+    assert scores[0] != scores[1]
+
+
+def test_task_builds_sampler_critic_network_and_evaluation() -> None:
+    t = pend.task(hidden=(8,), horizon=25)
+    x = t.inputs(32, 0)
+    torch.testing.assert_close(x, pend.sample_states(32, torch.Generator().manual_seed(0)))
+    net = t.make_network()
+    y = torch.stack([net(x), net(x) * 0.5]).detach()  # [N=2, B, 25]
+    assert y.shape == (2, 32, 25) and float(y.abs().max()) <= 2.0
+    torch.testing.assert_close(t.critic(x, y), pend.make_critic()(x, y))
+    total, th, thdot = pend.rollout(x, y)
+    shaped = pend.task(hidden=(8,), terminal_weight=100.0).critic(x, y)
+    torch.testing.assert_close(shaped, total - 100.0 * (-pend.energy(th, thdot)).clamp(min=0))
+    assert t.evaluate is not None and t.paper == pend.PAPER_100 and t.name == "pendulum"
+    got = pend.task(hidden=(8,), episodes=2, eval_seed=7).evaluate(net)  # type: ignore[misc]
+    want = pend.run_episodes(pend.network_planner(net), [7, 8], apply=5)[0]
+    assert got == pend.summarize(want)
+    with pytest.raises(ValueError, match="terminal_weight"):
+        pend.task(terminal_weight=-1.0)

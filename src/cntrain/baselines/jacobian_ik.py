@@ -10,8 +10,7 @@ its weight in the least-squares step is 0 and its tolerance is above pi.
 The damping term lambda^2 defaults to ``DAMPING`` (1e-6) instead of the library's 1e-9: in
 float32, 1e-9 added to the entries of J J^T is lost to rounding, so at a singular configuration
 (a 3-joint test chain) the solve failed with "input matrix is singular".  On the Sawyer both
-values solve 100% of the quick run's 10,000 targets to 1 mm
-(``docs/results/ik-quick/jacobian_damping.py``).
+values solve all of the quick run's 10,000 targets to 1 mm.
 """
 
 from __future__ import annotations

@@ -20,8 +20,7 @@ return torques ``[E, H]`` (a ``pendulum.Planner``).
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 import torch
@@ -50,11 +49,6 @@ class CEMPlanner:
     """Seed of the sampling generator."""
     dyn: pendulum.PendulumDynamics = _DYN
     """The model planned on (the true one)."""
-    warm_start: bool = False
-    """Beyond the paper: within an episode, start each query's search from the previous best plan
-    shifted by the steps applied since (zeros appended), and keep that plan in every population,
-    so a query never returns worse than continuing the last plan.  Resets at ``t = 0``."""
-    _last: tuple[int, Tensor] | None = field(default=None, init=False, repr=False)
 
     def __call__(self, obs: np.ndarray, t: int = 0) -> np.ndarray:
         """``obs: [E, 3] -> [E, horizon]``: the best sequence found (not the mean)."""
@@ -64,19 +58,11 @@ class CEMPlanner:
         mu = torch.zeros(e, self.horizon, dtype=torch.float64)
         best = torch.zeros_like(mu)
         best_ret = torch.full((e,), -math.inf, dtype=torch.float64)
-        last = self._last if self.warm_start else None
-        if last is not None and 0 < t - last[0] < self.horizon and last[1].shape[0] == e:
-            shift = t - last[0]
-            mu[:, : self.horizon - shift] = last[1][:, shift:]
-            best = mu.clone()
-            best_ret = pendulum.rollout(x, best[None], self.dyn)[0][0]
         sigma = torch.full_like(mu, lim)
         rows = torch.arange(e)
         for _ in range(self.iterations):
             noise = torch.randn(self.population, e, self.horizon, generator=gen, dtype=torch.float64)
             seqs = (mu + sigma * noise).clamp(-lim, lim)  # [P, E, H]
-            if self.warm_start:
-                seqs[0] = best
             ret = pendulum.rollout(x, seqs, self.dyn)[0]  # [P, E]
             top = ret.topk(self.elites, dim=0)
             elite = seqs[top.indices, rows]  # [K, E, H]
@@ -84,8 +70,6 @@ class CEMPlanner:
             better = top.values[0] > best_ret
             best[better] = elite[0][better]
             best_ret = torch.where(better, top.values[0], best_ret)
-        if self.warm_start:
-            self._last = (t, best.clone())
         out: np.ndarray = best.float().numpy()
         return out
 
@@ -140,18 +124,6 @@ class DPController:
         th2, w2, r = pendulum.step(th[..., None], w[..., None], self.torques, self.dyn)
         return r + self._interp(v_next, th2, w2)
 
-    def terminal(self, steps_to_go: int) -> Callable[[Tensor, Tensor], Tensor]:
-        """The optimal value with ``steps_to_go`` steps left, as a terminal value for
-        the CNT critic: ``(th [...], thdot [...]) -> [...]``."""
-        if not 0 <= steps_to_go <= self.steps:
-            raise ValueError(f"steps_to_go must be in [0, {self.steps}], got {steps_to_go}")
-        v = self.values[self.steps - steps_to_go]
-
-        def value(th: Tensor, thdot: Tensor) -> Tensor:
-            return self._interp(v, th.double(), thdot.double())
-
-        return value
-
     def value(self, obs: np.ndarray, t: int = 0) -> np.ndarray:
         """Interpolated optimal value-to-go ``V_t`` at observations ``[E, 3]``."""
         th, w = pendulum.obs_to_state(torch.as_tensor(obs, dtype=torch.float64))
@@ -197,7 +169,7 @@ class RolloutPlanner:
     """Torques the base controller applies per query (CNT: 5, the paper's protocol; SB3: 1)."""
     candidates: int = 256
     """Torque sequences scored per query, the base's own included (default picked by simulated
-    validation episodes, docs/results/pendulum-rollout/)."""
+    validation episodes)."""
     sigma: float = 1.5
     """Std (N m) of the noise added to the base's torques for candidates 1, 2, ... (picked likewise)."""
     apply: int = 5

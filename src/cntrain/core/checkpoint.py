@@ -21,7 +21,7 @@ from typing import Any
 import torch
 from torch import nn
 
-__all__ = ["FORMAT", "VERSION", "atomic_save", "read_checkpoint", "load", "atomic_write_text"]
+__all__ = ["FORMAT", "VERSION", "atomic_save", "save_network", "read_checkpoint", "load", "atomic_write_text"]
 
 FORMAT = "cntrain-checkpoint"
 VERSION = 1
@@ -45,6 +45,16 @@ def _atomic_replace(path: Path, write: Any) -> None:
 def atomic_save(obj: dict[str, Any], path: str | os.PathLike[str]) -> None:
     """``torch.save(obj, path)`` through a temporary file and a rename."""
     _atomic_replace(Path(path), lambda f: torch.save(obj, f))
+
+
+def save_network(path: str | os.PathLike[str], network: nn.Module, **extra: Any) -> None:
+    """Write a checkpoint holding one inference network (a baseline's, or a trained network kept
+    apart from its trainer) and plain data ``extra`` (history, wall time, config...); it loads with
+    :func:`load` and :func:`read_checkpoint` like a trainer's checkpoint."""
+    reserved = {"format", "version", "inference"} & set(extra)
+    if reserved:
+        raise ValueError(f"save_network: {sorted(reserved)} are set by the checkpoint itself")
+    atomic_save({"format": FORMAT, "version": VERSION, "inference": network, **extra}, path)
 
 
 def atomic_write_text(path: str | os.PathLike[str], text: str) -> None:

@@ -112,9 +112,11 @@ class StackedEnsemble(nn.Module):
         return {k: self.stacked[k.replace(".", "__")] for k in self._names}
 
     def buffers_by_name(self) -> dict[str, Tensor]:
+        """Stacked buffers by their module names, ``name -> [N, ...]``."""
         return {k: getattr(self, "buf__" + k.replace(".", "__")) for k in self._buffer_names}
 
     def set_backend(self, backend: Backend) -> None:
+        """Switch how the stack runs (auto | fused | vmap | loop); the results stay the same."""
         if backend not in ("auto", "fused", "vmap", "loop"):
             raise ValueError(f"backend must be auto|fused|vmap|loop, got {backend!r}")
         if backend == "fused" and not self._fusable:
@@ -128,6 +130,7 @@ class StackedEnsemble(nn.Module):
 
     # -- forward paths ---------------------------------------------------------
     def forward(self, x: Tensor) -> Tensor:
+        """``x: [B, *in] -> y: [N, B, *out]``, every network on the same inputs."""
         if self.backend == "fused":
             return self._forward_fused(x)
         if self.backend == "vmap":
@@ -176,6 +179,7 @@ class StackedEnsemble(nn.Module):
         return net.eval()
 
     def networks(self) -> list[nn.Module]:
+        """All N networks as independent modules at their current parameters (eval mode)."""
         return [self.network(i) for i in range(self.n_networks)]
 
     def _device(self) -> torch.device:
@@ -200,6 +204,7 @@ class EnsembleAverage(nn.Module):
         self.members = nn.ModuleList(networks)
 
     def forward(self, x: Tensor) -> Tensor:
+        """``x: [B, *in] -> [B, *out]``: the mean of the members' outputs."""
         return torch.stack([m(x) for m in self.members]).mean(dim=0)
 
 

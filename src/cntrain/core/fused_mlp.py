@@ -127,7 +127,8 @@ class _FusedMLP(torch.autograd.Function):
         c = b if live is None else int(live.sum(dim=1).max())
         if live is not None and c < b:  # keep each network's live rows first (stable), pad with dead ones
             idx = torch.sort((~live).to(torch.uint8), dim=1, stable=True).indices[:, :c]  # [N, C]
-            flat = (idx + torch.arange(n).unsqueeze(1) * b).reshape(-1)  # rows of [N*B, ...]
+            first = torch.arange(n, device=idx.device).unsqueeze(1) * b
+            flat = (idx + first).reshape(-1)  # rows of [N*B, ...]
 
         def rows(t: Tensor) -> Tensor:
             """[N, B, k] -> [N, C, k]: the kept rows of every network."""
@@ -160,7 +161,7 @@ class _FusedMLP(torch.autograd.Function):
         grad_x = None
         if ctx.needs_input_grad[0]:
             if idx is not None:
-                g = torch.zeros(n, b, g.shape[-1], dtype=g.dtype).scatter_(
+                g = torch.zeros(n, b, g.shape[-1], dtype=g.dtype, device=g.device).scatter_(
                     1, idx.unsqueeze(-1).expand_as(g), g)
             grad_x = g.sum(dim=0).reshape(ctx.x_shape)
         return (grad_x, None, *grads)

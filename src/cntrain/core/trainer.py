@@ -1,6 +1,6 @@
 """The collaborative trainer (paper Section 3).
 
-One training step, top to bottom (see :meth:`CollaborativeTrainer._step`):
+One training step, top to bottom (see :meth:`CollaborativeTrainer.train_step`):
 
 1. draw a batch ``x: [B, in]`` (sampler or fixed dataset, seeded generator);
 2. run the N networks on it: ``y: [N, B, out]``;
@@ -13,11 +13,14 @@ Every ``eval_every`` steps the networks are scored on a fixed validation set
 (mean critic score per network).  Training stops when the mean of those scores
 across networks has not improved for ``patience`` evaluations (the paper's rule),
 or at ``max_steps`` / ``max_time_s``.  Each network's best-validated parameters
-are kept and returned.
+are kept and returned.  After every evaluation ``fit``'s ``on_eval(step, scores,
+networks)`` callback (logging to W&B or MLflow, a stopping rule of your own) may end the
+run.  Collapse notices go to the ``"cntrain"`` logger (:mod:`logging`, level WARNING).
 """
 
 from __future__ import annotations
 
+import logging
 import math
 import signal
 import sys
@@ -31,29 +34,25 @@ import torch
 from torch import Tensor, nn
 from tqdm.auto import tqdm
 
+from .._extras import require_extra
 from .checkpoint import FORMAT, VERSION, atomic_save, read_checkpoint
+from .checks import StepChecks
 from .critic import NonFinite, call_critic
 from .ensemble import Backend, EnsembleAverage, StackedEnsemble
 from .ranking import Distance, cnt_losses
+from .schedule import LRSchedule, Schedule, lr_at
 from .state import FitResult, History, TrainState
 
-__all__ = ["CollaborativeTrainer", "FitResult", "History", "Sampler", "TrainState", "lr_at"]
+__all__ = ["CollaborativeTrainer", "FitResult", "History", "LRSchedule", "OnEval", "Sampler", "Schedule",
+           "TrainState", "lr_at"]
+
+log = logging.getLogger("cntrain")
 
 Sampler = Callable[[int, torch.Generator], Tensor]
-Schedule = Literal["constant", "cosine"]
+"""``sample(batch_size, generator) -> x: [B, in]``, drawn with the generator only (seeded)."""
+OnEval = Callable[[int, list[float], list[nn.Module]], "bool | None"]
+"""``on_eval(step, scores [N], networks) -> stop?``: called by ``fit`` after every evaluation."""
 Selection = Literal["random", "best", "ensemble"]
-
-
-def lr_at(step: int, total: int, lr: float, schedule: Schedule, lr_final: float, warmup: int) -> float:
-    """Learning rate at ``step`` (0-based) of ``total``: linear warm-up, then constant
-    (paper) or cosine decay from ``lr`` to ``lr_final``."""
-    if warmup > 0 and step < warmup:
-        return lr * (step + 1) / warmup
-    if schedule == "constant":
-        return lr
-    span = max(1, total - warmup)
-    frac = min(1.0, (step - warmup) / span)
-    return lr_final + 0.5 * (lr - lr_final) * (1.0 + math.cos(math.pi * frac))
 
 
 class CollaborativeTrainer:
@@ -67,7 +66,9 @@ class CollaborativeTrainer:
         batch_size: inputs per step.
         seed: seeds initialisation, batches and the random choice of network.
         backend: how the stack runs: auto | fused | vmap | loop.
-        lr_schedule: constant (paper) or cosine (decay to ``lr_final``).
+        lr_schedule: constant (paper) or cosine (decay to ``lr_final``), or a function
+            ``lr(step) -> float`` of the 0-based step (then ``lr``, ``lr_final`` and the warm-up
+            only bound and document it; checkpoints record it as ``"custom"``).
         lr_final: final learning rate of the cosine schedule.
         warmup_steps: linear warm-up steps (0 = none).
         schedule_steps: length of the cosine schedule; None = the ``max_steps`` of ``fit``.
@@ -78,7 +79,7 @@ class CollaborativeTrainer:
             more than this fraction of ``max(gain, |best|)`` (gain: first evaluation
             -> best) on two evaluations in a row is reported as collapsed (logged and
             listed in the result).
-        log_dir: TensorBoard folder (None = no TensorBoard).
+        log_dir: TensorBoard folder (None = no TensorBoard; needs ``pip install 'cntrain[tensorboard]'``).
         task: plain data saved with every checkpoint under ``"task"`` (e.g. what rebuilds
             an IK task's kinematic chain), never used in training.
         quiet: no progress bar.
@@ -101,7 +102,8 @@ class CollaborativeTrainer:
     def __init__(
         self, model: Callable[[], nn.Module], critic: Callable[[Tensor, Tensor], Tensor],
         n_networks: int = 3, lr: float = 1e-3, batch_size: int = 256, seed: int = 0,
-        backend: Backend = "auto", lr_schedule: Schedule = "constant", lr_final: float = 0.0,
+        backend: Backend = "auto", lr_schedule: LRSchedule = "constant",
+        lr_final: float = 0.0,
         warmup_steps: int = 0, schedule_steps: int | None = None, nonfinite: NonFinite = "raise",
         selection: Selection = "random", collapse_fraction: float = 0.5,
         log_dir: str | Path | None = None, quiet: bool = False,
@@ -116,8 +118,9 @@ class CollaborativeTrainer:
             raise ValueError(f"lr must be a positive number, got {lr!r}")
         if not isinstance(batch_size, int) or batch_size < 1:
             raise ValueError(f"batch_size must be an integer >= 1, got {batch_size!r}")
-        if lr_schedule not in ("constant", "cosine"):
-            raise ValueError(f"lr_schedule must be 'constant' or 'cosine', got {lr_schedule!r}")
+        if not callable(lr_schedule) and lr_schedule not in ("constant", "cosine"):
+            raise ValueError(f"lr_schedule must be 'constant', 'cosine' or a function of the step, "
+                             f"got {lr_schedule!r}")
         if not 0 <= lr_final <= lr:
             raise ValueError(f"lr_final must be in [0, lr={lr}], got {lr_final!r}")
         if warmup_steps < 0:
@@ -138,6 +141,8 @@ class CollaborativeTrainer:
             raise ValueError("explore_samples > 1 needs explore_sigma > 0 (the draws would all be equal)")
         if not callable(critic):
             raise ValueError("critic must be callable: critic(x [B, in], y [N, B, out]) -> [N, B]")
+        if log_dir is not None:  # fail before training, not at its first evaluation
+            require_extra("torch.utils.tensorboard", "tensorboard", "CollaborativeTrainer(log_dir=...)")
         self.critic, self.n, self.lr, self.batch_size, self.seed = critic, n_networks, lr, batch_size, seed
         self.lr_schedule, self.lr_final, self.warmup = lr_schedule, lr_final, warmup_steps
         self.schedule_steps = schedule_steps
@@ -156,6 +161,7 @@ class CollaborativeTrainer:
         self.gen = torch.Generator().manual_seed(seed)
         self.state = TrainState.initial(n_networks, self.ensemble.snapshot())
         self.result: FitResult | None = None
+        self.checks = StepChecks(critic, nonfinite, next(iter(self.ensemble.parameters())).dtype)
 
     @property
     def step(self) -> int:
@@ -170,53 +176,62 @@ class CollaborativeTrainer:
                 st.data_perm, st.data_pos = torch.randperm(len(source), generator=self.gen), 0
             idx = st.data_perm[st.data_pos : st.data_pos + self.batch_size]
             st.data_pos += self.batch_size
-            x = source[idx]
-        else:
-            x = source(self.batch_size, self.gen)
-            if not isinstance(x, Tensor) or x.dim() < 2 or x.shape[0] != self.batch_size:
-                got = tuple(x.shape) if isinstance(x, Tensor) else type(x).__name__
-                raise ValueError(
-                    f"sampler must return a tensor [batch_size={self.batch_size}, in_features], "
-                    f"got {got}"
-                )
-            if not x.is_floating_point() or not bool(torch.isfinite(x).all()):
-                raise ValueError("sampler returned non-float or non-finite inputs")
+            return source[idx].to(self.device)
+        x = source(self.batch_size, self.gen)
+        self.checks.sampled(x, source, self.batch_size)
         return x.to(self.device)
 
+    def _scores(self, x: Tensor, y: Tensor) -> Tensor:
+        """Critic scores ``[N', B]`` of outputs ``y: [N', B, out]`` for a training step."""
+        scores, n_bad = self.checks.scores(x, y)
+        self.state.nonfinite_count += n_bad
+        return scores
+
     # -- one step ----------------------------------------------------------------
-    def _step(self, x: Tensor, total: int) -> None:
+    def train_step(self, x: Tensor, max_steps: int | None = None) -> Tensor:
+        """One CNT step on the batch ``x: [B, in]`` (on the trainer's device and dtype): forward,
+        critic, Eq. 1-3 losses, one backward and one Adam step; ``fit`` runs exactly this.
+
+        ``max_steps``: the run's length for the cosine schedule (``schedule_steps`` wins where set).
+        Returns the N losses ``[N]`` (detached, on the device)."""
         st = self.state
-        lr = lr_at(st.step, total, self.lr, self.lr_schedule, self.lr_final, self.warmup)
+        self.checks.dtype_of(x, "the batch")
+        total = self.schedule_steps or max_steps
+        if total is None and self.lr_schedule == "cosine":
+            raise ValueError("train_step needs max_steps (or schedule_steps) for the cosine schedule")
+        lr = lr_at(st.step, total or st.step + 1, self.lr, self.lr_schedule, self.lr_final, self.warmup)
         for group in self.opt.param_groups:
             group["lr"] = lr
         y = self.ensemble(x)  # [N, B, out]
         if self.explore_sigma:  # scored: [N, B, out], what stands for each network in Eq. 1-3
-            scored, scores, n_bad = self._explore(x, y.detach())
+            scored, scores = self._explore(x, y.detach())
         else:
-            scored = None
-            scores, n_bad = call_critic(self.critic, x, y, self.nonfinite)  # [N, B]
-        st.nonfinite_count += n_bad
+            scored, scores = None, self._scores(x, y)  # [N, B]
         losses = cnt_losses(y.flatten(2), scores, self.distance,
                             None if scored is None else scored.flatten(2))  # [N]
         self.opt.zero_grad(set_to_none=True)
         losses.sum().backward()
         self.opt.step()
-        st.loss_sum += losses.detach().cpu()
+        losses = losses.detach()
+        if st.loss_sum.device != losses.device:
+            st.loss_sum = st.loss_sum.to(losses.device)
+        st.loss_sum += losses
         st.loss_count += 1
         st.step += 1
+        return losses
 
-    def _explore(self, x: Tensor, y: Tensor) -> tuple[Tensor, Tensor, int]:
-        """``y: [N, B, out]`` -> ``(scored [N, B, out], scores [N, B], non-finite count)``:
+    def _explore(self, x: Tensor, y: Tensor) -> tuple[Tensor, Tensor]:
+        """``y: [N, B, out]`` -> ``(scored [N, B, out], scores [N, B])``:
         K = ``explore_samples`` noisy draws per network, all scored in one critic call as
         ``[K * N, B, out]``, and per (network, sample) the best draw kept."""
         k, n = self.explore_samples, self.n
         noise = torch.randn((k, *y.shape), generator=self.gen, dtype=y.dtype).to(y.device)
         draws = y.unsqueeze(0) + self.explore_sigma * noise  # [K, N, B, out]
-        flat, n_bad = call_critic(self.critic, x, draws.flatten(0, 1), self.nonfinite)  # [K * N, B]
+        flat = self._scores(x, draws.flatten(0, 1))  # [K * N, B]
         all_scores = flat.view(k, n, -1)  # [K, N, B]
         scores, best = all_scores.max(dim=0)  # [N, B]; ties: the first draw
         index = best.view(1, n, -1, *([1] * (y.dim() - 2))).expand(1, *y.shape)
-        return torch.gather(draws, 0, index)[0], scores, n_bad
+        return torch.gather(draws, 0, index)[0], scores
 
     # -- validation ----------------------------------------------------------------
     @torch.no_grad()
@@ -237,35 +252,14 @@ class CollaborativeTrainer:
 
     def _evaluate(self, val_inputs: Tensor, writer: Any) -> None:
         st = self.state
+        st.nonfinite_count += self.checks.flush()
         scores = self.validate(val_inputs)
-        if st.first_val is None:
-            st.first_val = list(scores)
-        current = self.ensemble.stacked_state()
-        for i, s in enumerate(scores):
-            if s > st.best_val[i]:  # keep network i's parameters at its best score
-                st.best_val[i] = s
-                for k, v in current.items():
-                    st.best_params[k][i] = v[i].detach()
-            # Collapse: fell far below the best -- by more than collapse_fraction of
-            # max(gain since the first evaluation, |best|) -- on two evaluations in a
-            # row (one noisy dip is not a collapse; nor is noise after a tiny gain).
-            scale = max(st.best_val[i] - st.first_val[i], abs(st.best_val[i]))
-            low = scale > 0 and st.best_val[i] - s > self.collapse_fraction * scale
-            st.low_evals[i] = st.low_evals[i] + 1 if low else 0
-            if st.low_evals[i] >= 2 and not st.collapsed[i]:
-                st.collapsed[i] = True
-                event = {"step": float(st.step), "network": float(i),
-                         "best": st.best_val[i], "current": s}
-                st.collapses.append(event)
-                tqdm.write(f"cntrain: network {i} collapsed at step {st.step}: validation "
-                           f"score {s:.4g} vs best {st.best_val[i]:.4g}", file=sys.stderr)
+        for event in st.record(scores, self.ensemble.stacked_state(), self.collapse_fraction):
+            log.warning("network %d collapsed at step %d: validation score %.4g vs best %.4g",
+                        int(event["network"]), st.step, event["current"], event["best"])
         mean = sum(scores) / len(scores)
-        if mean > st.best_mean:
-            st.best_mean, st.bad_evals = mean, 0
-        else:
-            st.bad_evals += 1
         train = (st.loss_sum / max(1, st.loss_count)).tolist()
-        st.loss_sum, st.loss_count = torch.zeros(self.n), 0
+        st.loss_sum, st.loss_count = torch.zeros_like(st.loss_sum), 0
         lr = self.opt.param_groups[0]["lr"]
         st.history.append(st.step, st.step * self.batch_size, train, list(scores), lr, st.wall_s)
         if writer is not None:
@@ -281,24 +275,29 @@ class CollaborativeTrainer:
         self, inputs: Sampler | Tensor, max_steps: int, val_inputs: Tensor, eval_every: int = 250,
         patience: int | None = 10, max_time_s: float | None = None,
         checkpoint_path: str | Path | None = None, checkpoint_every: int | None = None,
+        on_eval: OnEval | None = None,
     ) -> FitResult:
         """Train until ``max_steps`` (counted from step 0, so a restored trainer
         continues), ``patience`` evaluations without improvement of the mean
-        validation score (None = never), or ``max_time_s`` seconds of this call.
+        validation score (None = never), ``max_time_s`` seconds of this call, or
+        until ``on_eval`` asks to stop.
 
         ``inputs``: a sampler ``sample(batch_size, generator) -> [B, in]`` or a
         fixed dataset ``[M, in]``.  ``val_inputs: [M_val, in]``.
+
+        ``on_eval(step, scores, networks)`` is called after every evaluation with the
+        step count, the N validation scores just measured and the N networks at their
+        current parameters (independent copies in eval mode); returning ``True`` stops
+        training (``stop_reason="callback"``; the kept parameters are returned as usual).
+        Use it to log to W&B or MLflow, or for a stopping rule of your own::
+
+            def log(step, scores, networks):
+                wandb.log({"step": step, "best_score": max(scores)})
+                return max(scores) > -0.01  # good enough: stop
+
+            trainer.fit(sample, max_steps=10_000, val_inputs=x_val, on_eval=log)
         """
-        if not isinstance(max_steps, int) or max_steps < 1:
-            raise ValueError(f"max_steps must be an integer >= 1, got {max_steps!r}")
-        if not isinstance(eval_every, int) or eval_every < 1:
-            raise ValueError(f"eval_every must be an integer >= 1, got {eval_every!r}")
-        if patience is not None and patience < 1:
-            raise ValueError(f"patience must be >= 1 or None, got {patience!r}")
-        if not isinstance(val_inputs, Tensor) or val_inputs.dim() < 2 or len(val_inputs) == 0:
-            raise ValueError("val_inputs must be a non-empty tensor [M, in_features]")
-        if isinstance(inputs, Tensor) and len(inputs) < self.batch_size:
-            raise ValueError(f"dataset has {len(inputs)} rows, fewer than batch_size={self.batch_size}")
+        self.checks.fit_args(inputs, max_steps, val_inputs, eval_every, patience, self.batch_size, on_eval)
         writer = None
         if self.log_dir is not None:
             from torch.utils.tensorboard import SummaryWriter
@@ -322,7 +321,7 @@ class CollaborativeTrainer:
         previous = signal.signal(signal.SIGINT, on_sigint) if main_thread else None
         try:
             while self.state.step < max_steps and stop != "patience":
-                self._step(self._batch(inputs), self.schedule_steps or max_steps)
+                self.train_step(self._batch(inputs), self.schedule_steps or max_steps)
                 self.state.wall_s = wall0 + time.perf_counter() - t0
                 bar.update(1)
                 if sigint:
@@ -333,15 +332,18 @@ class CollaborativeTrainer:
                     bar.set_postfix(val=f"{sum(self.state.history.val_score[-1]) / self.n:.4g}")
                     if patience is not None and self.state.bad_evals >= patience:
                         stop = "patience"
+                    if self._call_back(on_eval):
+                        stop = "callback"
                 if checkpoint_path and checkpoint_every and self.state.step % checkpoint_every == 0:
                     self.save(checkpoint_path)
-                if stop == "patience":
+                if stop in ("patience", "callback"):
                     break
                 if max_time_s is not None and time.perf_counter() - t0 >= max_time_s:
                     stop = "max_time"
                     break
             if not self.state.history.step or self.state.history.step[-1] != self.state.step:
                 self._evaluate(val_inputs, writer)  # the last parameters are validated too
+                self._call_back(on_eval)  # training ends anyway
         except KeyboardInterrupt:
             stop = "interrupted"
         finally:
@@ -354,6 +356,13 @@ class CollaborativeTrainer:
         if checkpoint_path is not None:
             self.save(checkpoint_path)
         return self.result
+
+    def _call_back(self, on_eval: OnEval | None) -> bool:
+        """Run ``on_eval`` on the evaluation just recorded; True: it asks to stop."""
+        if on_eval is None:
+            return False
+        st = self.state
+        return bool(on_eval(st.step, list(st.history.val_score[-1]), self.ensemble.networks()))
 
     def _result(self, stop: str) -> FitResult:
         networks = [self.ensemble.network(i, self.state.best_params) for i in range(self.n)]
@@ -377,8 +386,10 @@ class CollaborativeTrainer:
 
     # -- checkpoints -------------------------------------------------------------------
     def config(self) -> dict[str, Any]:
+        """The trainer's settings as plain data (checkpoints store them; :meth:`restore` compares)."""
         return {"n_networks": self.n, "lr": self.lr, "batch_size": self.batch_size, "seed": self.seed,
-                "backend": self.ensemble.backend, "lr_schedule": self.lr_schedule,
+                "backend": self.ensemble.backend,
+                "lr_schedule": "custom" if callable(self.lr_schedule) else self.lr_schedule,
                 "lr_final": self.lr_final, "warmup_steps": self.warmup,
                 "schedule_steps": self.schedule_steps, "nonfinite": self.nonfinite,
                 "selection": self.selection, "collapse_fraction": self.collapse_fraction,
@@ -387,6 +398,7 @@ class CollaborativeTrainer:
 
     def save(self, path: str | Path) -> None:
         """Write the whole training state atomically (resumable with :meth:`restore`)."""
+        self.state.nonfinite_count += self.checks.flush()
         result = self.result or self._result("checkpoint")
         atomic_save({
             "format": FORMAT, "version": VERSION, "config": self.config(),

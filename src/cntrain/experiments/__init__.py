@@ -14,6 +14,8 @@ from dataclasses import dataclass
 from types import ModuleType
 from typing import Any
 
+from .._extras import MissingExtraError, extra_for
+
 __all__ = ["EXPERIMENTS", "Experiment", "load_experiment"]
 
 # name -> (module under cntrain.experiments, config class name, one-line summary).
@@ -39,9 +41,18 @@ class Experiment:
 
 
 def load_experiment(name: str) -> Experiment:
-    """Import experiment ``name``; a missing optional dependency raises ``ImportError`` naming the extra."""
+    """Import experiment ``name``; a missing optional dependency raises
+    :class:`~cntrain._extras.MissingExtraError` (an ``ImportError``) naming the ``paper`` extra."""
     if name not in EXPERIMENTS:
         raise ValueError(f"unknown experiment {name!r}; choose one of {', '.join(sorted(EXPERIMENTS))}")
     module_name, cls_name, _ = EXPERIMENTS[name]
-    module = importlib.import_module(f"{__name__}.{module_name}")
+    try:
+        module = importlib.import_module(f"{__name__}.{module_name}")
+    except ModuleNotFoundError as exc:
+        if not exc.name or exc.name.split(".")[0] == "cntrain":
+            raise  # one of our modules is missing: a bug, not an extra
+        package = extra_for(exc.name)[0]
+        raise MissingExtraError(
+            f"cntrain reproduce {name} needs {package}: pip install 'cntrain[paper]'"
+        ) from exc
     return Experiment(name, getattr(module, cls_name), module.config_for, module.run, module)

@@ -28,10 +28,10 @@ from typing import Any, Literal, Protocol
 
 from ..core.checkpoint import atomic_write_text
 
-__all__ = ["preset", "check_config", "prepare_out", "MARKER", "derive_seed", "SEED_STREAMS", "TEST_SEED", "to_jsonable", "write_json", "aggregate_seeds",
-           "markdown_table", "plot_curves", "neg_log_error", "RunOptions", "TrainingFields",
-           "training_checks", "require", "output_folder", "Recipe", "Recipes", "recipe_check",
-           "explore_checks", "machine"]
+__all__ = ["preset", "prepare_out", "MARKER", "derive_seed", "SEED_STREAMS", "TEST_SEED", "to_jsonable",
+           "write_json", "aggregate_seeds", "markdown_table", "plot_curves", "neg_log_error", "RunOptions",
+           "TrainingFields", "training_checks", "require", "output_folder", "Recipe", "Recipes",
+           "recipe_check", "explore_checks", "machine"]
 
 
 Recipe = Literal["paper", "recommended"]  # paper: the paper's design; recommended: beyond it (README)
@@ -65,27 +65,6 @@ def explore_checks(sigma: float, samples: int) -> list[tuple[bool, str]]:
     return [(sigma >= 0, "--explore-sigma must be >= 0 (0: off)"),
             (samples >= 1 and (samples == 1 or sigma > 0),
              "--explore-samples must be >= 1, and > 1 only with --explore-sigma > 0")]
-
-
-def check_config(cfg: Any, budgets: Mapping[str, Any], extra: Sequence[tuple[bool, str]] = ()) -> None:
-    """Raise ``ValueError`` naming the flag of the first failed check: the budget, the
-    training fields every experiment config has, then ``extra``."""
-    if cfg.budget not in budgets:
-        raise ValueError(f"unknown budget {cfg.budget!r}; choose one of {sorted(budgets)}")
-    patience = getattr(cfg, "patience", None)
-    checks = [
-        (cfg.n_networks >= 2, "--n-networks must be >= 2 (paper: 3)"),
-        (cfg.batch_size >= 1, "--batch-size must be >= 1"),
-        (cfg.lr > 0 and math.isfinite(cfg.lr), "--lr must be a positive number"),
-        (0 <= cfg.lr_final <= cfg.lr, "--lr-final must be in [0, lr]"),
-        (cfg.max_steps >= 1 and cfg.eval_every >= 1, "--max-steps and --eval-every must be >= 1"),
-        (patience is None or patience >= 1, "--patience must be >= 1 (or None)"),
-        (cfg.n_val >= 1 and cfg.n_test >= 1, "--n-val and --n-test must be >= 1"),
-        *extra,
-    ]
-    for ok, msg in checks:
-        if not ok:
-            raise ValueError(msg)
 
 
 MARKER = ".cntrain-run"
@@ -132,7 +111,6 @@ SEED_STREAMS: dict[str, tuple[int, int]] = {
     "val_inputs": (10_000, 1),  # validation inputs (griewank, fk, ik)
     "pendulum_val_states": (1_000_003, 1),  # validation states of the 25-step critic
     "pendulum_val_episodes": (2_000_003, 1),  # reset-like starts of the simulated validation episodes
-    "pendulum_visited": (3_000_003, 1),  # starts of the rollouts that collect visited states
     "drum_train": (1000, 1),  # training rhythms
     "drum_val": (2000, 1),  # validation rhythms (index 1: the metric patterns)
     "drum_replay": (5000, 100),  # replayed rhythms of a stage (index: the stage)

@@ -12,58 +12,44 @@ and ``-log(distance)`` against samples seen (Figure 4).
 from __future__ import annotations
 
 import math
-import shutil
 import time
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Literal
 
-import torch
-from torch import Tensor, nn
-
 from .. import __version__
 from ..baselines.supervised import train_supervised
-from ..core.checkpoint import atomic_write_text
-from ..core.trainer import CollaborativeTrainer
-from ..nets import mlp
-from ..tasks.ik import fk_critic
+from ..core.checkpoint import atomic_write_text, read_checkpoint, save_network
+from ..tasks.ik import FK_PAPER as PAPER
+from ..tasks.ik import fk_task
 from ..tasks.kinematics import KinematicChain, load_chain
 from .common import (
-    check_config,
+    TEST_SEED,
+    RunOptions,
+    derive_seed,
     machine,
     markdown_table,
     neg_log_error,
+    output_folder,
     plot_curves,
-    prepare_out,
     preset,
+    require,
+    training_checks,
     write_json,
 )
 
 __all__ = ["FKConfig", "PAPER", "BUDGETS", "config_for", "run"]
 
-Budget = Literal["quick", "paper"]
-
-# Table 2 of the paper: mean Euclidean distance (cm) and its standard deviation.
-PAPER = {"phi": {"mean": 3.57, "std": 0.41}, "theta1": {"mean": 3.71, "std": 0.41},
-         "theta2": {"mean": 3.66, "std": 0.39}, "theta3": {"mean": 3.69, "std": 0.45}}
-
 
 @dataclass
-class FKConfig:
+class FKConfig(RunOptions):
     """Forward kinematics experiment (paper Section 4.1, Table 2); defaults: the paper budget.
 
-    ``--budget quick`` swaps in the short preset (``BUDGETS``) before other flags apply."""
+    ``--budget quick`` (10k steps, about 2.5 min on 2 CPU cores) swaps in the short preset
+    (``BUDGETS``) before other flags apply."""
 
-    budget: Budget = "paper"
-    """quick (10k steps, about 2.5 min on 2 CPU cores) or paper (train to the plateau)."""
     out: Path = Path("runs/fk")
     """Output folder for results.json, table.md, curves.png, config.json, checkpoints/."""
-    overwrite: bool = False
-    """Replace an existing output folder."""
-    quiet: bool = False
-    """No progress bars."""
-    seed: int = 0
-    """Seed of initialisations and batches (test configurations have their own, 2019)."""
     urdf: Path | None = None
     """URDF of the serial chain (default: the shipped Sawyer)."""
     ee: str | None = None
@@ -108,87 +94,78 @@ def config_for(budget: str, **overrides: Any) -> FKConfig:
 
 def validate(cfg: FKConfig) -> KinematicChain:
     """Check the configuration before any work; returns the chain."""
-    check_config(cfg, BUDGETS, [(len(cfg.hidden) >= 1 and min(cfg.hidden) >= 1,
-                                 "--hidden needs widths >= 1")])
+    require(cfg.budget, BUDGETS, [*training_checks(cfg),
+                                  (cfg.n_val >= 1 and cfg.n_test >= 1, "--n-val and --n-test must be >= 1")])
     return load_chain(cfg.urdf, cfg.ee)
 
 
-@torch.no_grad()
-def distances(net: nn.Module, chain: KinematicChain, q: Tensor) -> Tensor:
-    """``||FK(q) - net(q)||: [M]`` in metres for ``q: [M, D]``."""
-    d: Tensor = (chain.fk(q) - net(q)).norm(dim=-1)
-    return d
-
-
-def _cm(d: Tensor) -> dict[str, float]:
-    return {"mean": 100 * float(d.mean()), "std": 100 * float(d.std()), "median": 100 * float(d.median()),
-            "max": 100 * float(d.max())}
-
-
 def run(cfg: FKConfig) -> dict[str, Any]:
-    """Run the experiment and write its files into ``cfg.out``; returns results.json's content."""
+    """Run the experiment and write its files into ``cfg.out``; returns results.json's content.
+
+    With ``--resume``, CNT continues from ``checkpoints/cnt.pt`` and a finished phi is read
+    from ``checkpoints/phi.pt`` (the numbers equal those of an uninterrupted run)."""
     chain = validate(cfg)
-    created = prepare_out(cfg.out, cfg.overwrite, False)
-    write_json(cfg.out / "config.json", cfg)
-    t0 = time.perf_counter()
-
-    def sample(batch_size: int, generator: torch.Generator) -> Tensor:
-        return chain.sample(batch_size, generator)
-
-    def factory() -> nn.Module:
-        return mlp(chain.dof, cfg.hidden, 3)
-
-    q_val = chain.sample(cfg.n_val, torch.Generator().manual_seed(10_000 + cfg.seed))
-    q_test = chain.sample(cfg.n_test, torch.Generator().manual_seed(2019))
-    sched: dict[str, Any] = dict(lr=cfg.lr, batch_size=cfg.batch_size, seed=cfg.seed,
-                                 lr_schedule=cfg.lr_schedule, lr_final=cfg.lr_final)
-    critic = fk_critic(chain)
-    try:
-        trainer = CollaborativeTrainer(factory, critic, n_networks=cfg.n_networks, selection=cfg.selection,
-                                       quiet=cfg.quiet, schedule_steps=cfg.max_steps,
-                                       log_dir=cfg.out / "tb" / "cnt",
-                                       task={"kind": "fk", "chain": chain.to_dict()}, **sched)
-        res = trainer.fit(sample, max_steps=cfg.max_steps, val_inputs=q_val, eval_every=cfg.eval_every,
-                          patience=cfg.patience)
+    with output_folder(cfg) as t0:
+        t = fk_task(chain, cfg.hidden, cfg.n_test, TEST_SEED)
+        assert t.evaluate is not None
+        q_val = t.inputs(cfg.n_val, derive_seed(cfg.seed, "val_inputs"))
+        sched: dict[str, Any] = dict(lr=cfg.lr, batch_size=cfg.batch_size, seed=cfg.seed,
+                                     lr_schedule=cfg.lr_schedule, lr_final=cfg.lr_final)
+        cnt_path, phi_path = cfg.out / "checkpoints" / "cnt.pt", cfg.out / "checkpoints" / "phi.pt"
+        trainer = t.trainer(n_networks=cfg.n_networks, selection=cfg.selection, quiet=cfg.quiet,
+                            schedule_steps=cfg.max_steps, log_dir=cfg.out / "tb" / "cnt",
+                            task={"kind": "fk", "chain": chain.to_dict()}, **sched)
+        if cfg.resume and cnt_path.exists():
+            trainer.restore(cnt_path)
+        res = trainer.fit(t.sample, max_steps=cfg.max_steps, val_inputs=q_val, eval_every=cfg.eval_every,
+                          patience=cfg.patience, checkpoint_path=cnt_path,
+                          checkpoint_every=cfg.eval_every * 5)
         if res.stop_reason == "interrupted":
-            raise KeyboardInterrupt("fk has no --resume; rerun with --overwrite")
-        trainer.save(cfg.out / "checkpoints" / "cnt.pt")
-        phi = train_supervised(factory, sample, chain.fk, critic, max_steps=res.steps,
-                               schedule_steps=cfg.max_steps, val_inputs=q_val, eval_every=cfg.eval_every,
-                               patience=None, quiet=cfg.quiet,
-                               log_dir=cfg.out / "tb" / "phi", **sched)
-    except Exception:
-        if created:  # a failed run leaves nothing behind
-            shutil.rmtree(cfg.out, ignore_errors=True)
-        raise
-    rows = {"phi": _cm(distances(phi.network, chain, q_test))}
-    curves = {"phi": (phi.history.samples, neg_log_error(phi.history.val_score, 0))}
-    for i, net in enumerate(res.networks):
-        rows[f"theta{i + 1}"] = _cm(distances(net, chain, q_test))
-        curves[f"theta{i + 1}"] = (res.history.samples, neg_log_error(res.history.val_score, i))
-    wall = time.perf_counter() - t0
-    ratios = {k: rows[k]["mean"] / rows["phi"]["mean"] for k in rows if k != "phi"}
-    results: dict[str, Any] = {
-        "experiment": "fk", "budget": cfg.budget, "metric": "||FK(q) - g(q)||", "unit": "cm", "rows": rows,
-        "paper": PAPER, "wall_s": wall, "config": cfg, "cntrain_version": __version__, "machine": machine(),
-        "ratio_to_phi": ratios,
-        "runs": [{"cnt_wall_s": res.wall_s, "phi_wall_s": phi.wall_s, "cnt_stop": res.stop_reason,
-                  "cnt_samples": res.samples_seen, "phi_samples": phi.samples_seen,
-                  "chosen": f"theta{res.chosen + 1}", "collapses": res.collapses, "curves": curves}],
-    }
-    labels = {"phi": "phi (supervised)",
-              **{f"theta{i + 1}": f"theta_{i + 1} (CNT)" for i in range(cfg.n_networks)}}
-    notes = [f"budget `{cfg.budget}`, seed {cfg.seed}, {cfg.n_test} test configurations uniform within the "
-             f"limits of {chain.source} -> {chain.ee}; wall {wall:.0f} s (CNT {res.wall_s:.0f}, "
-             f"phi {phi.wall_s:.0f}); "
-             f"samples seen: {res.samples_seen} each ({res.stop_reason}).",
-             "std = standard deviation of the distance over the test configurations.",
-             "Ratios to phi: " + ", ".join(f"{k} {v:.3f}" for k, v in ratios.items())]
-    atomic_write_text(cfg.out / "table.md", markdown_table("Forward kinematics (paper Table 2): distance to "
-                                                           "the true end-effector position", rows, PAPER,
-                                                           labels, "cm", notes=notes))
-    plot_curves(cfg.out / "curves.png", curves, "samples seen", "-log(validation distance, m)",
-                f"Forward kinematics, seed {cfg.seed} (paper Figure 4)",
-                references={"paper phi (3.57 cm)": -math.log(PAPER["phi"]["mean"] / 100)})
-    write_json(cfg.out / "results.json", results)
-    return results
+            raise KeyboardInterrupt(f"checkpoint saved to {cnt_path}")
+        if cfg.resume and phi_path.exists():
+            saved = read_checkpoint(phi_path)
+            phi_net, phi_hist, phi_wall = saved["inference"], saved["history"], saved["wall_s"]
+        else:
+            phi = train_supervised(t.make_network, t.sample, chain.fk, t.critic, max_steps=res.steps,
+                                   schedule_steps=cfg.max_steps, val_inputs=q_val, eval_every=cfg.eval_every,
+                                   patience=None, quiet=cfg.quiet, log_dir=cfg.out / "tb" / "phi", **sched)
+            phi_net, phi_hist, phi_wall = phi.network, phi.history.to_dict(), phi.wall_s
+            save_network(phi_path, phi_net, history=phi_hist, wall_s=phi_wall,
+                         task={"kind": "fk", "chain": chain.to_dict()})
+        rows = {"phi": t.evaluate(phi_net)}
+        curves = {"phi": (phi_hist["samples"], neg_log_error(phi_hist["val_score"], 0))}
+        for i, net in enumerate(res.networks):
+            rows[f"theta{i + 1}"] = t.evaluate(net)
+            curves[f"theta{i + 1}"] = (res.history.samples, neg_log_error(res.history.val_score, i))
+        if cfg.selection == "ensemble":
+            rows["ensemble_average"] = t.evaluate(res.network)
+        wall = time.perf_counter() - t0
+        ratios = {k: rows[k]["mean"] / rows["phi"]["mean"] for k in rows if k != "phi"}
+        results: dict[str, Any] = {
+            "experiment": "fk", "budget": cfg.budget, "metric": "||FK(q) - g(q)||", "unit": "cm",
+            "rows": rows, "paper": PAPER, "wall_s": wall, "config": cfg, "cntrain_version": __version__,
+            "machine": machine(), "ratio_to_phi": ratios,
+            "runs": [{"cnt_wall_s": res.wall_s, "phi_wall_s": phi_wall, "cnt_stop": res.stop_reason,
+                      "cnt_samples": res.samples_seen, "phi_samples": phi_hist["samples"][-1],
+                      "chosen": f"theta{res.chosen + 1}", "collapses": res.collapses, "curves": curves}],
+        }
+        labels = {"phi": "phi (supervised)",
+                  **{f"theta{i + 1}": f"theta_{i + 1} (CNT)" for i in range(cfg.n_networks)}}
+        if cfg.selection == "ensemble":
+            labels["ensemble_average"] = f"CNT, output average of the {cfg.n_networks}"
+        notes = [f"budget `{cfg.budget}`, seed {cfg.seed}, {cfg.n_test} test configurations uniform "
+                 f"within the limits of {chain.source} -> {chain.ee}; wall {wall:.0f} s "
+                 f"(CNT {res.wall_s:.0f}, phi {phi_wall:.0f}); samples seen: {res.samples_seen} each "
+                 f"({res.stop_reason}); kept for "
+                 f"inference ({cfg.selection}): theta{res.chosen + 1}"
+                 + (" (the average's row)" if cfg.selection == "ensemble" else "") + ".",
+                 "std = standard deviation of the distance over the test configurations.",
+                 "Ratios to phi: " + ", ".join(f"{k} {v:.3f}" for k, v in ratios.items())]
+        atomic_write_text(cfg.out / "table.md", markdown_table(
+            "Forward kinematics (paper Table 2): distance to the true end-effector position", rows, PAPER,
+            labels, "cm", notes=notes))
+        plot_curves(cfg.out / "curves.png", curves, "samples seen", "-log(validation distance, m)",
+                    f"Forward kinematics, seed {cfg.seed} (paper Figure 4)",
+                    references={"paper phi (3.57 cm)": -math.log(PAPER["phi"]["mean"] / 100)})
+        write_json(cfg.out / "results.json", results)
+        return results

@@ -11,64 +11,46 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import shutil
 import time
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Literal
 
-import torch
-
 from .. import __version__
 from ..baselines.supervised import train_supervised
-from ..core.checkpoint import FORMAT, VERSION, atomic_save, atomic_write_text, read_checkpoint
-from ..core.trainer import CollaborativeTrainer
+from ..core.checkpoint import atomic_write_text, read_checkpoint, save_network
 from ..tasks import griewank as task
+from ..tasks.griewank import PAPER
 from .common import (
+    TEST_SEED,
+    RunOptions,
     aggregate_seeds,
-    check_config,
+    derive_seed,
     machine,
     markdown_table,
     neg_log_error,
+    output_folder,
     plot_curves,
-    prepare_out,
     preset,
+    require,
+    training_checks,
     write_json,
 )
 
-__all__ = ["GriewankConfig", "PAPER", "config_for", "run"]
-
-Budget = Literal["quick", "paper"]
-
-# Table 1 of the paper: mean absolute error and its standard deviation.
-PAPER = {
-    "phi": {"mean": 0.125, "std": 0.022},
-    "theta1": {"mean": 0.127, "std": 0.026},
-    "theta2": {"mean": 0.131, "std": 0.018},
-    "theta3": {"mean": 0.125, "std": 0.018},
-}
+__all__ = ["GriewankConfig", "PAPER", "BUDGETS", "config_for", "run"]
 
 
 @dataclass
-class GriewankConfig:
+class GriewankConfig(RunOptions):
     """Griewank experiment (paper Section 4.1, Table 1); defaults: the paper budget.
 
-    ``--budget quick`` swaps in the short preset (``BUDGETS``) before other flags apply."""
+    ``--budget quick`` (<= 2 min on 2 CPU cores, `make demo`) swaps in the short preset
+    (``BUDGETS``) before other flags apply."""
 
-    budget: Budget = "paper"
-    """quick (<= 2 min on 2 CPU cores, `make demo`) or paper (train to the plateau)."""
     out: Path = Path("runs/griewank")
-    """Output folder for results.json, table.md, curves.png, config.json."""
+    """Output folder for results.json, table.md, curves.png, config.json, checkpoints/."""
     seeds: int = 1
     """Number of independent seeds (seed, seed+1, ...); reports mean +- std across them."""
-    seed: int = 0
-    """First seed."""
-    overwrite: bool = False
-    """Replace an existing output folder."""
-    resume: bool = False
-    """Continue an interrupted run in the same output folder from its checkpoints."""
-    quiet: bool = False
-    """No progress bars."""
     hidden: tuple[int, ...] = (200, 200, 200)
     """Hidden layer widths (paper: three layers of 200 ReLU units)."""
     n_networks: int = 3
@@ -81,8 +63,6 @@ class GriewankConfig:
     """constant (paper) or cosine decay to lr_final over max_steps."""
     lr_final: float = 1e-5
     """Final learning rate of the cosine schedule."""
-    warmup_steps: int = 0
-    """Linear learning-rate warm-up steps."""
     max_steps: int = 200_000
     """Step cap (samples seen = max_steps * batch_size)."""
     eval_every: int = 1000
@@ -91,16 +71,6 @@ class GriewankConfig:
     """Stop after this many validations without improvement of the mean score (None: never)."""
     input_scale: float = 1.0 / 600.0
     """Networks see x * input_scale (x in [-600, 600])."""
-    output_scale: float = 1.0
-    """Networks return output_scale * h + output_shift."""
-    output_shift: float = 0.0
-    """See output_scale."""
-    spread_init: bool = False
-    """Spread first-layer ReLU breakpoints uniformly over the input range."""
-    spread_slope: float | None = None
-    """With spread_init: first-layer weight magnitude (None: nn.Linear's default draw)."""
-    phi_loss: Literal["l1", "mse"] = "l1"
-    """Supervised loss of phi (l1 matches CNT's mean-absolute-error updates)."""
     selection: Literal["random", "best", "ensemble"] = "random"
     """Network kept for inference: random (paper), best (validation) or ensemble average."""
     n_val: int = 2000
@@ -122,22 +92,13 @@ def config_for(budget: str, **overrides: Any) -> GriewankConfig:
 
 
 def validate(cfg: GriewankConfig) -> None:
-    check_config(cfg, BUDGETS, [
+    """Check the configuration before any work (``ValueError`` naming the flag)."""
+    require(cfg.budget, BUDGETS, [
+        *training_checks(cfg),
         (cfg.seeds >= 1, "--seeds must be >= 1"),
-        (len(cfg.hidden) >= 1 and min(cfg.hidden) >= 1, "--hidden needs widths >= 1"),
-        (cfg.input_scale != 0 and cfg.output_scale != 0, "--input-scale/--output-scale must be non-zero"),
-        (cfg.spread_slope is None or cfg.spread_slope > 0, "--spread-slope must be > 0"),
+        (cfg.n_val >= 1 and cfg.n_test >= 1, "--n-val and --n-test must be >= 1"),
+        (cfg.input_scale != 0, "--input-scale must be non-zero"),
     ])
-
-
-def _factory(cfg: GriewankConfig) -> Any:
-    return lambda: task.make_network(cfg.hidden, cfg.input_scale, cfg.output_scale, cfg.output_shift,
-                                     cfg.spread_init, cfg.spread_slope)
-
-
-def _summary(errors: torch.Tensor) -> dict[str, float]:
-    return {"mean": float(errors.mean()), "std": float(errors.std()),
-            "median": float(errors.median()), "max": float(errors.max())}
 
 
 def run_seed(cfg: GriewankConfig, seed: int, out: Path) -> tuple[dict[str, dict[str, float]], dict[str, Any]]:
@@ -145,18 +106,18 @@ def run_seed(cfg: GriewankConfig, seed: int, out: Path) -> tuple[dict[str, dict[
 
     CNT stops by the configured rule (the plateau rule at the paper budget); phi then
     trains for the same number of steps, so both see the same samples (paper 4.1)."""
-    x_val = task.sample(cfg.n_val, torch.Generator().manual_seed(10_000 + seed))
-    x_test = task.test_inputs(cfg.n_test)
-    sched = dict(lr=cfg.lr, batch_size=cfg.batch_size, seed=seed, lr_schedule=cfg.lr_schedule,
-                 lr_final=cfg.lr_final, warmup_steps=cfg.warmup_steps)
+    t = task.task(cfg.hidden, cfg.input_scale, cfg.n_test, TEST_SEED)
+    assert t.evaluate is not None
+    x_val = t.inputs(cfg.n_val, derive_seed(seed, "val_inputs"))
+    sched: dict[str, Any] = dict(lr=cfg.lr, batch_size=cfg.batch_size, seed=seed, lr_schedule=cfg.lr_schedule,
+                                 lr_final=cfg.lr_final)
     ck_dir = out / "checkpoints"
-    trainer = CollaborativeTrainer(_factory(cfg), task.critic, n_networks=cfg.n_networks,
-                                   selection=cfg.selection, quiet=cfg.quiet, schedule_steps=cfg.max_steps,
-                                   log_dir=out / "tb" / f"cnt_seed{seed}", **sched)  # type: ignore[arg-type]
+    trainer = t.trainer(n_networks=cfg.n_networks, selection=cfg.selection, quiet=cfg.quiet,
+                        schedule_steps=cfg.max_steps, log_dir=out / "tb" / f"cnt_seed{seed}", **sched)
     cnt_path = ck_dir / f"cnt_seed{seed}.pt"
     if cfg.resume and cnt_path.exists():
         trainer.restore(cnt_path)
-    result = trainer.fit(task.sample, max_steps=cfg.max_steps, val_inputs=x_val, eval_every=cfg.eval_every,
+    result = trainer.fit(t.sample, max_steps=cfg.max_steps, val_inputs=x_val, eval_every=cfg.eval_every,
                          patience=cfg.patience, checkpoint_path=cnt_path, checkpoint_every=cfg.eval_every * 5)
     if result.stop_reason == "interrupted":
         raise KeyboardInterrupt(f"checkpoint saved to {cnt_path}")
@@ -165,18 +126,17 @@ def run_seed(cfg: GriewankConfig, seed: int, out: Path) -> tuple[dict[str, dict[
         saved = read_checkpoint(phi_path)
         phi_net, phi_hist, phi_wall = saved["inference"], saved["history"], saved["wall_s"]
     else:
-        phi = train_supervised(_factory(cfg), task.sample, task.griewank, task.critic, loss=cfg.phi_loss,
-                               quiet=cfg.quiet, log_dir=out / "tb" / f"phi_seed{seed}",
-                               max_steps=result.steps, schedule_steps=cfg.max_steps, val_inputs=x_val,
-                               eval_every=cfg.eval_every, patience=None, **sched)  # type: ignore[arg-type]
+        phi = train_supervised(t.make_network, t.sample, task.griewank, t.critic, quiet=cfg.quiet,
+                               log_dir=out / "tb" / f"phi_seed{seed}", max_steps=result.steps,
+                               schedule_steps=cfg.max_steps, val_inputs=x_val, eval_every=cfg.eval_every,
+                               patience=None, **sched)
         phi_net, phi_hist, phi_wall = phi.network, phi.history.to_dict(), phi.wall_s
-        atomic_save({"format": FORMAT, "version": VERSION, "inference": phi_net, "history": phi_hist,
-                     "wall_s": phi_wall, "config": dataclasses.asdict(cfg)}, phi_path)
-    rows = {"phi": _summary(task.abs_errors(phi_net, x_test))}
+        save_network(phi_path, phi_net, history=phi_hist, wall_s=phi_wall, config=dataclasses.asdict(cfg))
+    rows = {"phi": t.evaluate(phi_net)}
     for i, net in enumerate(result.networks):
-        rows[f"theta{i + 1}"] = _summary(task.abs_errors(net, x_test))
+        rows[f"theta{i + 1}"] = t.evaluate(net)
     if cfg.selection == "ensemble":
-        rows["ensemble_average"] = _summary(task.abs_errors(result.network, x_test))
+        rows["ensemble_average"] = t.evaluate(result.network)
     curves = {"phi": (phi_hist["samples"], neg_log_error(phi_hist["val_score"], 0))}
     h = result.history
     for i in range(cfg.n_networks):
@@ -190,21 +150,18 @@ def run_seed(cfg: GriewankConfig, seed: int, out: Path) -> tuple[dict[str, dict[
 def run(cfg: GriewankConfig) -> dict[str, Any]:
     """Run the experiment and write its files into ``cfg.out``; returns results.json's content."""
     validate(cfg)
-    created = prepare_out(cfg.out, cfg.overwrite, cfg.resume)
-    write_json(cfg.out / "config.json", cfg)
-    t0 = time.perf_counter()
     per_seed, infos = [], []
-    try:
+    with output_folder(cfg) as t0:
         for k in range(cfg.seeds):
             rows, info = run_seed(cfg, cfg.seed + k, cfg.out)
             per_seed.append(rows)
             infos.append(info)
-    except Exception:
-        if created:  # a failed run leaves nothing behind (an interrupted one keeps its checkpoints)
-            shutil.rmtree(cfg.out, ignore_errors=True)
-        raise
-    rows = aggregate_seeds(per_seed)
-    wall = time.perf_counter() - t0
+        return _report(cfg, aggregate_seeds(per_seed), infos, time.perf_counter() - t0)
+
+
+def _report(cfg: GriewankConfig, rows: dict[str, dict[str, Any]], infos: list[dict[str, Any]],
+            wall: float) -> dict[str, Any]:
+    """Write results.json, table.md and curves.png; returns results.json's content."""
     ratios = {k: rows[k]["mean"] / rows["phi"]["mean"] for k in rows if k != "phi"}
     results: dict[str, Any] = {
         "experiment": "griewank", "budget": cfg.budget, "metric": "absolute error |f(x) - g(x)|",
@@ -216,10 +173,13 @@ def run(cfg: GriewankConfig) -> dict[str, Any]:
     }
     labels = {"phi": "phi (supervised)", **{f"theta{i + 1}": f"theta_{i + 1} (CNT)"
                                             for i in range(cfg.n_networks)}}
+    if cfg.selection == "ensemble":
+        labels["ensemble_average"] = f"CNT, output average of the {cfg.n_networks}"
     notes = [
         f"budget `{cfg.budget}`, {cfg.seeds} seed(s), {cfg.n_test} test inputs x ~ U[-600, 600]; "
         f"wall {wall:.0f} s; samples seen per seed: phi {infos[0]['phi_samples']}, "
-        f"CNT {infos[0]['cnt_samples']}.",
+        f"CNT {infos[0]['cnt_samples']}; kept for inference ({cfg.selection}): {infos[0]['chosen']}"
+        + (" (the average's row)" if cfg.selection == "ensemble" else "") + ".",
         "ours std = standard deviation of |f(x) - g(x)| over the test inputs; the paper does not "
         "say what its std is taken over.",
         "A model that learns the x^2/4000 trend but not the cos ripple scores 2/pi = 0.637.",

@@ -14,71 +14,53 @@ end-effector (the paper's metric, its 100-target test set = our first 100 target
 from __future__ import annotations
 
 import math
-import shutil
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Literal
 
 import torch
-from torch import Tensor, nn
+from torch import nn
 
 from .. import __version__
 from ..baselines.ik import train_oracle, train_partitioned
 from ..baselines.jacobian_ik import JacobianResult, jacobian_ik
 from ..baselines.supervised import train_supervised
-from ..core.checkpoint import FORMAT, VERSION, atomic_save, atomic_write_text
+from ..core.checkpoint import atomic_write_text, read_checkpoint, save_network
 from ..core.ensemble import BestByCritic
-from ..core.ranking import Distance
-from ..core.trainer import CollaborativeTrainer
 from ..tasks import ik as task
+from ..tasks.ik import IK_PAPER as PAPER
 from ..tasks.kinematics import KinematicChain, load_chain
 from .common import (
-    check_config,
+    TEST_SEED,
+    RunOptions,
+    derive_seed,
     machine,
     markdown_table,
     neg_log_error,
+    output_folder,
     plot_curves,
-    prepare_out,
     preset,
+    require,
+    training_checks,
     write_json,
 )
 
 __all__ = ["IKConfig", "PAPER", "BUDGETS", "config_for", "lr_at", "run", "save_ik_checkpoint"]
 
-Budget = Literal["quick", "paper"]
 Method = Literal["cnt", "phi", "oracle", "ensemble"]
-
-# Table 3 of the paper: cm between the model's end-effector and the Jacobian IK solution's, 100 targets.
-PAPER: dict[str, dict[str, float]] = {
-    "phi@200": {"mean": 6.4, "std": 1.52}, "theta1@200": {"mean": 4.20, "std": 0.71},
-    "theta2@200": {"mean": 4.10, "std": 0.72}, "theta3@200": {"mean": 4.15, "std": 0.71},
-    "ensemble@200": {"mean": 2.98, "std": 0.78},
-    "phi@1000": {"mean": 6.13, "std": 1.65}, "theta1@1000": {"mean": 2.12, "std": 0.23},
-    "theta2@1000": {"mean": 2.12, "std": 0.23}, "theta3@1000": {"mean": 2.19, "std": 0.23},
-    "ensemble@1000": {"mean": 2.26, "std": 0.31},
-    "phi@3000": {"mean": 5.91, "std": 1.55}, "theta1@3000": {"mean": 0.56, "std": 0.18},
-    "theta2@3000": {"mean": 0.53, "std": 0.15}, "theta3@3000": {"mean": 0.54, "std": 0.19},
-    "ensemble@3000": {"mean": 2.07, "std": 0.26},
-}
 
 
 @dataclass
-class IKConfig:
+class IKConfig(RunOptions):
     """Inverse kinematics experiment (paper Section 4.2, Table 3); defaults: the paper budget.
 
-    ``--budget quick`` swaps in the short preset (``BUDGETS``) before other flags apply."""
+    ``--budget quick`` ([200]*3 only, CNT 10k steps, baselines fewer; <= 3 min on 2 cores) swaps
+    in the short preset (``BUDGETS``) before other flags apply."""
 
-    budget: Budget = "paper"
-    """quick ([200]*3 only, CNT 10k steps, baselines fewer; <= 3 min on 2 cores) or paper (all sizes)."""
     out: Path = Path("runs/ik")
     """Output folder for results.json, table.md, curves_<size>.png, config.json, checkpoints/."""
-    overwrite: bool = False
-    """Replace an existing output folder."""
-    quiet: bool = False
-    """No progress bars."""
-    seed: int = 0
-    """Seed of initialisations and batches (test targets have their own, 2019)."""
     urdf: Path | None = None
     """URDF of the serial chain (default: the shipped Sawyer)."""
     ee: str | None = None
@@ -97,10 +79,10 @@ class IKConfig:
     """Adam learning rate (start of the schedule) at widths up to lr_width, every learned method."""
     lr_width: int | None = 200
     """Wider than this, scale lr by lr_width / width (Adam moves a unit's output by about lr x fan-in
-    per step: at [3000]*3 a rate of 1e-3 sends CNT's outputs into saturation, docs/kinematics.md); narrower
-    networks keep lr; lr_final is kept, capped at the scaled rate.  None: lr at every width."""
+    per step: at [3000]*3 a rate of 1e-3 sends CNT's outputs into saturation); narrower networks
+    keep lr; lr_final is kept, capped at the scaled rate.  None: lr at every width."""
     lr_schedule: Literal["constant", "cosine"] = "cosine"
-    """cosine decay to lr_final over max_steps (constant lets CNT hover, docs/kinematics.md ablation)."""
+    """cosine decay to lr_final over max_steps (a constant rate lets CNT hover)."""
     lr_final: float = 5e-5
     """Final learning rate of the cosine schedule."""
     max_steps: int = 200_000
@@ -111,12 +93,9 @@ class IKConfig:
     """Steps of each ensemble member (None: the baselines' steps)."""
     eval_every: int = 2000
     """Steps between validations (curves, best-parameter tracking)."""
-    rank_on: Literal["bounded", "raw"] = "bounded"
-    """Eq. 1-3 on the joint angles inside the limits (bounded) or on the pre-tanh outputs (raw)."""
-    distance: Distance = "l1"
-    """Eq. 1's per-sample distance: l1 (paper) or l2 (squared, beyond the paper)."""
     selection: Literal["random", "best", "ensemble"] = "random"
-    """CNT network kept for inference: random (paper), best (validation) or average."""
+    """CNT network kept for inference (checkpoints/theta@W.pt): random (paper), best (validation)
+    or ensemble (output average of the N, also reported as row cnt_average@W)."""
     ensemble_joint: int = 0
     """Joint whose range splits the ensemble's training data (0 = right_j0, base yaw)."""
     ensemble_parts: int = 6
@@ -135,9 +114,8 @@ class IKConfig:
 
 BUDGETS: dict[str, dict[str, Any]] = {
     "paper": {},
-    # phi and the ensemble plateau early (phi 71.4 cm at 12k steps, 70.5 at 48k; ensemble 39.5 cm at
-    # 2000 steps per member, 39.3 at 8000: docs/results/ik-quick*, ik-48k), so the quick run gives
-    # them fewer steps than CNT to fit in 3 minutes; the paper budget gives every method max_steps.
+    # phi and the ensemble plateau early, so the quick run gives them fewer steps than CNT to
+    # fit in 3 minutes; the paper budget gives every method max_steps.
     "quick": {"sizes": (200,), "max_steps": 10_000, "baseline_steps": 4000, "ensemble_steps": 1000,
               "eval_every": 1000},
 }
@@ -155,11 +133,30 @@ def lr_at(cfg: IKConfig, width: int) -> float:
     return cfg.lr if cfg.lr_width is None or width <= cfg.lr_width else cfg.lr * (cfg.lr_width / width)
 
 
+@dataclass
+class _Training:
+    """The shared training fields (:func:`training_checks`) as IK has them: no plateau stop, one
+    hidden width per run."""
+
+    n_networks: int
+    batch_size: int
+    lr: float
+    lr_final: float
+    max_steps: int
+    eval_every: int
+    patience: int | None
+    hidden: tuple[int, ...]
+
+
 def validate(cfg: IKConfig) -> KinematicChain:
     """Check the configuration before any work; returns the chain."""
-    check_config(cfg, BUDGETS, [
+    shared = _Training(cfg.n_networks, cfg.batch_size, cfg.lr, cfg.lr_final, cfg.max_steps, cfg.eval_every,
+                       None, (min(cfg.sizes, default=1),) * max(cfg.depth, 1))
+    require(cfg.budget, BUDGETS, [
         (len(cfg.sizes) >= 1 and min(cfg.sizes) >= 1, "--sizes needs widths >= 1"),
         (cfg.depth >= 1, "--depth must be >= 1"),
+        *training_checks(shared),
+        (cfg.n_val >= 1 and cfg.n_test >= 1, "--n-val and --n-test must be >= 1"),
         (cfg.lr_width is None or cfg.lr_width >= 1, "--lr-width must be >= 1 (or None: no scaling)"),
         (cfg.baseline_steps is None or cfg.baseline_steps >= 1, "--baseline-steps must be >= 1"),
         (cfg.ensemble_steps is None or cfg.ensemble_steps >= 1, "--ensemble-steps must be >= 1"),
@@ -175,78 +172,90 @@ def validate(cfg: IKConfig) -> KinematicChain:
 
 def save_ik_checkpoint(path: Path, net: nn.Module, chain: KinematicChain, **info: Any) -> None:
     """An inference checkpoint (``cntrain.load`` / ``cntrain ik solve`` read it) with the chain."""
-    atomic_save({"format": FORMAT, "version": VERSION, "inference": net,
-                 "task": {"kind": "ik", "chain": chain.to_dict()}, **info}, path)
+    save_network(path, net, task={"kind": "ik", "chain": chain.to_dict()}, **info)
 
 
-def _metrics(net: nn.Module, chain: KinematicChain, x: Tensor, jac: JacobianResult, k: int) -> dict[str, Any]:
-    q, err = task.reach_errors(net, chain, x)
-    jac_xyz = chain.fk(jac.q.to(q.dtype))
-    vs_jac = (chain.fk(q) - jac_xyz).norm(dim=-1)
-    return {**task.summarize_cm(err, vs_jac), f"first{k}": task.summarize_cm(err[:k], vs_jac[:k])}
+def _baseline(cfg: IKConfig, path: Path, chain: KinematicChain,
+              train: Callable[[], tuple[nn.Module, dict[str, Any]]]) -> tuple[nn.Module, dict[str, Any]]:
+    """A baseline's network and record (history, wall_s, samples_seen): read from its checkpoint
+    under ``--resume``, else ``train()``-ed (returns both) and saved there."""
+    if cfg.resume and path.exists():
+        saved = read_checkpoint(path)
+        return saved["inference"], {k: saved[k] for k in ("history", "wall_s", "samples_seen")}
+    net, record = train()
+    save_ik_checkpoint(path, net, chain, **record)
+    return net, record
 
 
-def run_size(cfg: IKConfig, chain: KinematicChain, width: int, x_val: Tensor, x_test: Tensor,
+def run_size(cfg: IKConfig, chain: KinematicChain, width: int, x_val: torch.Tensor,
              jac: JacobianResult) -> tuple[dict[str, dict[str, Any]], dict[str, Any]]:
     """All learned methods at one width: rows keyed ``method@width`` and run info (curves)."""
-    hidden, out, k = (width,) * cfg.depth, cfg.out, cfg.n_paper_test
-    sample = task.target_sampler(chain)
-    critic = task.ik_critic(chain, bounded=True)
+    out, ck = cfg.out, cfg.out / "checkpoints"
+    t = task.ik_task(chain, (width,) * cfg.depth, cfg.n_test, TEST_SEED, reference_q=jac.q,
+                     first=cfg.n_paper_test)
+    assert t.evaluate is not None
     rows: dict[str, dict[str, Any]] = {}
     info: dict[str, Any] = {"curves": {}, "wall_s": {}, "samples": {}}
     lr = lr_at(cfg, width)
     sched: dict[str, Any] = dict(lr=lr, batch_size=cfg.batch_size, lr_schedule=cfg.lr_schedule,
                                  lr_final=min(cfg.lr_final, lr))
-
-    def model() -> nn.Module:
-        return task.make_network(chain, hidden, bounded=True)
-
     base_steps = cfg.baseline_steps or cfg.max_steps
     base: dict[str, Any] = dict(max_steps=base_steps, val_inputs=x_val, eval_every=cfg.eval_every,
                                 patience=None, quiet=cfg.quiet, **sched)
     if "cnt" in cfg.methods:
-        raw = cfg.rank_on == "raw"
-        trainer = CollaborativeTrainer(
-            lambda: task.make_network(chain, hidden, bounded=not raw), task.ik_critic(chain, bounded=not raw),
-            n_networks=cfg.n_networks, seed=cfg.seed, selection=cfg.selection, quiet=cfg.quiet,
-            distance=cfg.distance,
-            log_dir=out / "tb" / f"cnt@{width}", task={"kind": "ik", "chain": chain.to_dict(), "raw": raw},
-            **sched)
-        res = trainer.fit(sample, max_steps=cfg.max_steps, val_inputs=x_val, eval_every=cfg.eval_every,
-                          patience=None)
+        cnt_path = ck / f"cnt@{width}.pt"
+        trainer = t.trainer(n_networks=cfg.n_networks, seed=cfg.seed, selection=cfg.selection,
+                            quiet=cfg.quiet, log_dir=out / "tb" / f"cnt@{width}",
+                            task={"kind": "ik", "chain": chain.to_dict()}, **sched)
+        if cfg.resume and cnt_path.exists():
+            trainer.restore(cnt_path)
+        res = trainer.fit(t.sample, max_steps=cfg.max_steps, val_inputs=x_val, eval_every=cfg.eval_every,
+                          patience=None, checkpoint_path=cnt_path, checkpoint_every=cfg.eval_every * 5)
         if res.stop_reason == "interrupted":
-            raise KeyboardInterrupt("ik has no --resume; rerun with --overwrite")
-        bounds = [] if not raw else task.bound_layers(chain)
-        nets = [nn.Sequential(n, *bounds) if raw else n for n in res.networks]
-        for i, net in enumerate(nets):
-            rows[f"theta{i + 1}@{width}"] = _metrics(net, chain, x_test, jac, k)
+            raise KeyboardInterrupt(f"checkpoint saved to {cnt_path}")
+        for i, net in enumerate(res.networks):
+            rows[f"theta{i + 1}@{width}"] = t.evaluate(net)
             info["curves"][f"theta{i + 1}"] = (res.history.samples, neg_log_error(res.history.val_score, i))
-        best = BestByCritic(nets, critic).eval()  # beyond the paper; nets end inside the limits
-        rows[f"cnt_best@{width}"] = _metrics(best, chain, x_test, jac, k)
-        save_ik_checkpoint(out / "checkpoints" / f"cnt_best@{width}.pt", best, chain)
-        trainer.save(out / "checkpoints" / f"cnt@{width}.pt")
-        save_ik_checkpoint(out / "checkpoints" / f"theta@{width}.pt", nets[res.chosen], chain,
-                           chosen=f"theta{res.chosen + 1}")
+        best = BestByCritic(res.networks, t.critic).eval()  # beyond the paper; nets end inside the limits
+        rows[f"cnt_best@{width}"] = t.evaluate(best)
+        if cfg.selection == "ensemble":
+            rows[f"cnt_average@{width}"] = t.evaluate(res.network)
+        save_ik_checkpoint(ck / f"cnt_best@{width}.pt", best, chain)
+        save_ik_checkpoint(ck / f"theta@{width}.pt", res.network, chain, chosen=f"theta{res.chosen + 1}",
+                           selection=cfg.selection)
         info["wall_s"]["cnt"], info["samples"]["cnt"] = res.wall_s, res.samples_seen
         info["chosen"], info["collapses"] = f"theta{res.chosen + 1}", res.collapses
-    runs: dict[str, Any] = {}
-    if "phi" in cfg.methods:
-        runs["phi"] = train_supervised(model, task.pair_sampler(chain), None, critic, seed=cfg.seed, **base)
-    if "oracle" in cfg.methods:
-        runs["oracle"] = train_oracle(model, chain, sample, critic, seed=cfg.seed, **base)
-    for name, r in runs.items():
-        rows[f"{name}@{width}"] = _metrics(r.network, chain, x_test, jac, k)
-        info["curves"][name] = (r.history.samples, neg_log_error(r.history.val_score, 0))
-        info["wall_s"][name], info["samples"][name] = r.wall_s, r.samples_seen
-        save_ik_checkpoint(out / "checkpoints" / f"{name}@{width}.pt", r.network, chain)
+
+    def supervised(name: str) -> Callable[[], tuple[nn.Module, dict[str, Any]]]:
+        def train() -> tuple[nn.Module, dict[str, Any]]:
+            if name == "phi":
+                r = train_supervised(t.make_network, task.pair_sampler(chain), None, t.critic, seed=cfg.seed,
+                                     **base)
+            else:
+                r = train_oracle(t.make_network, chain, t.sample, t.critic, seed=cfg.seed, **base)
+            return r.network, {"history": r.history.to_dict(), "wall_s": r.wall_s,
+                               "samples_seen": r.samples_seen}
+        return train
+
+    for name in ("phi", "oracle"):
+        if name in cfg.methods:
+            net, record = _baseline(cfg, ck / f"{name}@{width}.pt", chain, supervised(name))
+            rows[f"{name}@{width}"] = t.evaluate(net)
+            hist = record["history"]
+            info["curves"][name] = (hist["samples"], neg_log_error(hist["val_score"], 0))
+            info["wall_s"][name], info["samples"][name] = record["wall_s"], record["samples_seen"]
     if "ensemble" in cfg.methods:
-        members_base = {**base, "max_steps": cfg.ensemble_steps or base_steps}
-        ens, members = train_partitioned(model, chain, critic, cfg.ensemble_joint, cfg.ensemble_parts,
-                                         seed=cfg.seed, **members_base)
-        rows[f"ensemble@{width}"] = _metrics(ens, chain, x_test, jac, k)
-        info["wall_s"]["ensemble"] = sum(m.wall_s for m in members)
-        info["samples"]["ensemble"] = sum(m.samples_seen for m in members)
-        save_ik_checkpoint(out / "checkpoints" / f"ensemble@{width}.pt", ens, chain)
+        def members() -> tuple[nn.Module, dict[str, Any]]:
+            ens, results = train_partitioned(t.make_network, chain, t.critic, cfg.ensemble_joint,
+                                             cfg.ensemble_parts, seed=cfg.seed,
+                                             **{**base, "max_steps": cfg.ensemble_steps or base_steps})
+            return ens, {"history": [r.history.to_dict() for r in results],
+                         "wall_s": sum(r.wall_s for r in results),
+                         "samples_seen": sum(r.samples_seen for r in results)}
+
+        ens, record = _baseline(cfg, ck / f"ensemble@{width}.pt", chain, members)
+        rows[f"ensemble@{width}"] = t.evaluate(ens)
+        info["wall_s"]["ensemble"], info["samples"]["ensemble"] = record["wall_s"], record["samples_seen"]
     return rows, info
 
 
@@ -257,6 +266,7 @@ def _table(rows: dict[str, dict[str, Any]], cfg: IKConfig, jac: JacobianResult, 
               for m, label in [("phi", "phi (supervised)"), *[(f"theta{i + 1}", f"theta_{i + 1} (CNT)")
                                                               for i in range(cfg.n_networks)],
                                ("cnt_best", f"CNT, best of the {cfg.n_networks} per target by the critic"),
+                               ("cnt_average", f"CNT, output average of the {cfg.n_networks}"),
                                ("ensemble", f"ensemble ({cfg.ensemble_parts} ranges)"),
                                ("oracle", "oracle (backprop through FK)")] if f"{m}@{w}" in rows}
     labels["jacobian"] = "Jacobian IK"
@@ -268,7 +278,7 @@ def _table(rows: dict[str, dict[str, Any]], cfg: IKConfig, jac: JacobianResult, 
              "ensemble": f"ensemble {cfg.ensemble_steps or base} per member"}
     notes = [
         f"budget `{cfg.budget}`, seed {cfg.seed}, {cfg.n_test} test targets (FK of uniform configurations, "
-        f"seed 2019); 'ours mean/std' = distance from the end-effector to the target (cm); "
+        f"seed {TEST_SEED}); 'ours mean/std' = distance from the end-effector to the target (cm); "
         f"'vs Jacobian' = to the end-effector of the Jacobian-IK solution, over the first {k} targets "
         "(the paper's Table 3 metric and test-set size, whose numbers are in the paper columns).",
         f"Jacobian IK (pytorch-kinematics PseudoInverseIK, position only, {cfg.jacobian_retries} starts from "
@@ -280,12 +290,15 @@ def _table(rows: dict[str, dict[str, Any]], cfg: IKConfig, jac: JacobianResult, 
         + ("" if cfg.lr_width is None else f" (= {cfg.lr:g} x {cfg.lr_width} / width)")
         + f" {cfg.lr_schedule}"
         + (f" -> {cfg.lr_final:g} (at most the starting rate)" if cfg.lr_schedule == "cosine" else "")
-        + f", Eq. 1-3 on {cfg.rank_on} outputs"
-        + (" with squared distances (l2)." if cfg.distance == "l2" else "."),
+        + ".",
         "Wall seconds per method: " + "; ".join(
             f"[{w}] " + ", ".join(f"{m} {s:.0f}" for m, s in infos[w]["wall_s"].items()) for w in cfg.sizes)
         + f"; total {wall:.0f} s.",
     ]
+    if "cnt" in cfg.methods:
+        notes.append(f"CNT network kept for inference ({cfg.selection}, checkpoints/theta@W.pt): "
+                     + ", ".join(f"[{w}] {infos[w]['chosen']}" for w in cfg.sizes)
+                     + (", the average's row cnt_average." if cfg.selection == "ensemble" else "."))
     extra = {f"vs Jacobian, {k} (cm)": "mean_vs_jacobian_k", "within 1 cm": "within_1cm",
              "within 1 mm": "within_1mm"}
     return markdown_table("Inverse kinematics (paper Table 3)", view, paper, labels, "cm", digits=3,
@@ -293,42 +306,39 @@ def _table(rows: dict[str, dict[str, Any]], cfg: IKConfig, jac: JacobianResult, 
 
 
 def run(cfg: IKConfig) -> dict[str, Any]:
-    """Run the experiment and write its files into ``cfg.out``; returns results.json's content."""
+    """Run the experiment and write its files into ``cfg.out``; returns results.json's content.
+
+    With ``--resume``, CNT continues from ``checkpoints/cnt@W.pt`` and finished baselines are read
+    from their checkpoints (the numbers equal those of an uninterrupted run)."""
     chain = validate(cfg)
-    created = prepare_out(cfg.out, cfg.overwrite, False)
-    write_json(cfg.out / "config.json", cfg)
-    t0 = time.perf_counter()
-    sample = task.target_sampler(chain)
-    x_val = sample(cfg.n_val, torch.Generator().manual_seed(10_000 + cfg.seed))
-    x_test = sample(cfg.n_test, torch.Generator().manual_seed(2019))
-    rows: dict[str, dict[str, Any]] = {}
-    infos: dict[int, Any] = {}
-    try:
+    with output_folder(cfg) as t0:
+        sample = task.target_sampler(chain)
+        x_val = sample(cfg.n_val, torch.Generator().manual_seed(derive_seed(cfg.seed, "val_inputs")))
+        x_test = sample(cfg.n_test, torch.Generator().manual_seed(TEST_SEED))
+        rows: dict[str, dict[str, Any]] = {}
+        infos: dict[int, Any] = {}
         jac = jacobian_ik(chain, x_test, cfg.jacobian_retries, cfg.jacobian_iterations, seed=cfg.seed)
         rows["jacobian"] = {**task.summarize_cm(jac.error, torch.zeros_like(jac.error)),
                             f"first{cfg.n_paper_test}": task.summarize_cm(jac.error[: cfg.n_paper_test]),
                             "success_rate": jac.success_rate,
                             "seconds_per_solution": jac.seconds_per_solution}
         for width in cfg.sizes:
-            r, infos[width] = run_size(cfg, chain, width, x_val, x_test, jac)
+            r, infos[width] = run_size(cfg, chain, width, x_val, jac)
             rows.update(r)
-    except Exception:
-        if created:  # a failed run leaves nothing behind
-            shutil.rmtree(cfg.out, ignore_errors=True)
-        raise
-    wall = time.perf_counter() - t0
-    results: dict[str, Any] = {
-        "experiment": "ik", "budget": cfg.budget, "metric": "end-effector distance to the target",
-        "unit": "cm", "rows": rows, "paper": PAPER, "paper_metric": "mean_vs_jacobian (100 targets)",
-        "wall_s": wall, "config": cfg, "chain": {"source": chain.source, "ee": chain.ee,
-                                                 "joints": chain.joint_names},
-        "cntrain_version": __version__, "machine": machine(), "runs": {str(w): i for w, i in infos.items()},
-    }
-    for width in cfg.sizes:
-        plot_curves(cfg.out / f"curves_{width}.png", infos[width]["curves"], "samples seen",
-                    "-log(validation distance to target, m)",
-                    f"IK, [{width}]*{cfg.depth}, seed {cfg.seed} (paper Figure 5)",
-                    references={"1 cm": -math.log(0.01)})
-    atomic_write_text(cfg.out / "table.md", _table(rows, cfg, jac, infos, wall))
-    write_json(cfg.out / "results.json", results)
-    return results
+        wall = time.perf_counter() - t0
+        results: dict[str, Any] = {
+            "experiment": "ik", "budget": cfg.budget, "metric": "end-effector distance to the target",
+            "unit": "cm", "rows": rows, "paper": PAPER, "paper_metric": "mean_vs_jacobian (100 targets)",
+            "wall_s": wall, "config": cfg, "chain": {"source": chain.source, "ee": chain.ee,
+                                                     "joints": chain.joint_names},
+            "cntrain_version": __version__, "machine": machine(),
+            "runs": {str(w): i for w, i in infos.items()},
+        }
+        for width in cfg.sizes:
+            plot_curves(cfg.out / f"curves_{width}.png", infos[width]["curves"], "samples seen",
+                        "-log(validation distance to target, m)",
+                        f"IK, [{width}]*{cfg.depth}, seed {cfg.seed} (paper Figure 5)",
+                        references={"1 cm": -math.log(0.01)})
+        atomic_write_text(cfg.out / "table.md", _table(rows, cfg, jac, infos, wall))
+        write_json(cfg.out / "results.json", results)
+        return results

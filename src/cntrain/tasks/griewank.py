@@ -6,6 +6,7 @@ error ``-|f(x) - g(x)|`` (higher is better); supervised phi gets the labels f(x)
 
 Networks take raw x and return raw f: input and output scaling are fixed
 :class:`~cntrain.nets.Affine` layers inside the network, identical for phi and CNT.
+:func:`task` bundles it all as a :class:`~cntrain.tasks.base.Task`.
 """
 
 from __future__ import annotations
@@ -17,10 +18,20 @@ import torch
 from torch import Tensor, nn
 
 from ..nets import Affine, mlp
+from .base import Task
 
-__all__ = ["LOW", "HIGH", "griewank", "sample", "critic", "make_network", "test_inputs", "abs_errors"]
+__all__ = ["LOW", "HIGH", "PAPER", "griewank", "sample", "critic", "make_network", "test_inputs",
+           "abs_errors", "summarize", "mean_abs_ripple", "task"]
 
 LOW, HIGH = -600.0, 600.0
+
+# Table 1 of the paper: mean absolute error and its standard deviation.
+PAPER = {
+    "phi": {"mean": 0.125, "std": 0.022},
+    "theta1": {"mean": 0.127, "std": 0.026},
+    "theta2": {"mean": 0.131, "std": 0.018},
+    "theta3": {"mean": 0.125, "std": 0.018},
+}
 
 
 def griewank(x: Tensor) -> Tensor:
@@ -38,30 +49,10 @@ def critic(x: Tensor, y: Tensor) -> Tensor:
     return -(griewank(x).unsqueeze(0) - y).abs().squeeze(-1)
 
 
-def make_network(
-    hidden: Sequence[int] = (200, 200, 200), input_scale: float = 1.0 / 600.0,
-    output_scale: float = 1.0, output_shift: float = 0.0, spread_init: bool = False,
-    spread_slope: float | None = None,
-) -> nn.Sequential:
-    """``Affine(input_scale) -> ReLU MLP -> Affine(output_scale, output_shift)``.
-
-    ``spread_init`` re-draws the first layer so its ReLU breakpoints ``-b/w`` are
-    uniform over the (scaled) input range instead of clustered near 0 (default
-    ``nn.Linear`` init).  The weights keep their default magnitude, or all get
-    magnitude ``spread_slope`` (steep hinges; random signs) when it is given.
-    """
-    net = mlp(1, hidden, 1)
-    if spread_init:
-        first = net[0]
-        assert isinstance(first, nn.Linear)
-        with torch.no_grad():
-            half = (HIGH - LOW) / 2 * abs(input_scale)
-            w = first.weight  # [h, 1]
-            magnitude = w.abs().clamp_min(0.1) if spread_slope is None else torch.full_like(w, spread_slope)
-            w.copy_(torch.sign(w) * magnitude)
-            knots = (torch.rand(w.shape[0]) * 2 - 1) * half
-            first.bias.copy_(-w.squeeze(1) * knots)
-    return nn.Sequential(Affine(input_scale), *net, Affine(output_scale, output_shift))
+def make_network(hidden: Sequence[int] = (200, 200, 200), input_scale: float = 1.0 / 600.0,
+                 output_scale: float = 1.0, output_shift: float = 0.0) -> nn.Sequential:
+    """``Affine(input_scale) -> ReLU MLP -> Affine(output_scale, output_shift)`` (paper: 3 x 200 ReLU)."""
+    return nn.Sequential(Affine(input_scale), *mlp(1, hidden, 1), Affine(output_scale, output_shift))
 
 
 def test_inputs(n: int = 10_000, seed: int = 2019) -> Tensor:
@@ -76,6 +67,26 @@ def abs_errors(net: nn.Module, x: Tensor) -> Tensor:
     return errors
 
 
+def summarize(errors: Tensor) -> dict[str, float]:
+    """Table 1's row of one network from its errors: mean and std, plus median and max."""
+    return {"mean": float(errors.mean()), "std": float(errors.std()),
+            "median": float(errors.median()), "max": float(errors.max())}
+
+
 def mean_abs_ripple() -> float:
     """MAE of a model that gets the x^2 trend exactly but not the ripple: E|cos x| = 2/pi."""
     return 2.0 / math.pi
+
+
+def task(hidden: Sequence[int] = (200, 200, 200), input_scale: float = 1.0 / 600.0,
+         n_test: int = 10_000, test_seed: int = 2019) -> Task:
+    """The Griewank task (Table 1): networks ``make_network(hidden, input_scale)``; ``evaluate``
+    gives one network's :func:`summarize` row over ``n_test`` test inputs drawn with their own
+    seed ``test_seed`` (paper: 10,000)."""
+    x_test = test_inputs(n_test, test_seed)
+
+    def evaluate(net: nn.Module) -> dict[str, float]:
+        return summarize(abs_errors(net, x_test))
+
+    return Task("griewank", sample=sample, critic=critic,
+                make_network=lambda: make_network(hidden, input_scale), evaluate=evaluate, paper=PAPER)

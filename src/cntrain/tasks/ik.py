@@ -8,12 +8,12 @@ into the joint limits by the network's own output layer::
 
 (``nn.Tanh`` then a per-joint :class:`~cntrain.nets.Affine`), so every output is a
 valid configuration and Eq. 1-3 act on the *bounded* angles, the ones the critic
-scores.  With ``bounded=False`` the network ends at the last Linear and the critic
-applies the same map (the "raw" variant: Eq. 1-3 on pre-tanh values; ablation only).
+scores.
 
 CNT critic: ``-||FK(g(x)) - x||`` (metres); the configurations that made the targets
 are never shown to CNT.  The forward-kinematics task (Section 4.1, Table 2) is here too:
-input ``q: [B, D]``, output xyz, critic ``-||FK(q) - g(q)||``.
+input ``q: [B, D]``, output xyz, critic ``-||FK(q) - g(q)||``.  :func:`ik_task` and
+:func:`fk_task` bundle each as a :class:`~cntrain.tasks.base.Task`.
 """
 
 from __future__ import annotations
@@ -25,12 +25,31 @@ import torch
 from torch import Tensor, nn
 
 from ..nets import Affine, mlp
+from .base import Task
 from .kinematics import KinematicChain
 
-__all__ = ["bound_layers", "make_network", "target_sampler", "pair_sampler", "ReachCritic", "ik_critic",
-           "fk_critic", "reach_errors", "summarize_cm", "Sampler"]
+__all__ = ["IK_PAPER", "FK_PAPER", "bound_layers", "make_network", "target_sampler", "pair_sampler",
+           "ReachCritic", "ik_critic", "fk_critic", "reach_errors", "summarize_cm", "fk_distances",
+           "summarize_fk", "ik_task", "fk_task", "Sampler"]
 
 Sampler = Callable[[int, torch.Generator], Tensor]
+
+# Table 3 of the paper: cm between the model's end-effector and the Jacobian IK solution's, 100 targets.
+IK_PAPER: dict[str, dict[str, float]] = {
+    "phi@200": {"mean": 6.4, "std": 1.52}, "theta1@200": {"mean": 4.20, "std": 0.71},
+    "theta2@200": {"mean": 4.10, "std": 0.72}, "theta3@200": {"mean": 4.15, "std": 0.71},
+    "ensemble@200": {"mean": 2.98, "std": 0.78},
+    "phi@1000": {"mean": 6.13, "std": 1.65}, "theta1@1000": {"mean": 2.12, "std": 0.23},
+    "theta2@1000": {"mean": 2.12, "std": 0.23}, "theta3@1000": {"mean": 2.19, "std": 0.23},
+    "ensemble@1000": {"mean": 2.26, "std": 0.31},
+    "phi@3000": {"mean": 5.91, "std": 1.55}, "theta1@3000": {"mean": 0.56, "std": 0.18},
+    "theta2@3000": {"mean": 0.53, "std": 0.15}, "theta3@3000": {"mean": 0.54, "std": 0.19},
+    "ensemble@3000": {"mean": 2.07, "std": 0.26},
+}
+# Table 2 of the paper: mean Euclidean distance (cm) and its standard deviation.
+FK_PAPER: dict[str, dict[str, float]] = {
+    "phi": {"mean": 3.57, "std": 0.41}, "theta1": {"mean": 3.71, "std": 0.41},
+    "theta2": {"mean": 3.66, "std": 0.39}, "theta3": {"mean": 3.69, "std": 0.45}}
 
 
 def bound_layers(chain: KinematicChain) -> list[nn.Module]:
@@ -39,11 +58,9 @@ def bound_layers(chain: KinematicChain) -> list[nn.Module]:
     return [nn.Tanh(), Affine(half.tolist(), mid.tolist())]
 
 
-def make_network(chain: KinematicChain, hidden: Sequence[int] = (200, 200, 200),
-                 bounded: bool = True) -> nn.Module:
-    """IK network ``x: [B, 3] -> q: [B, D]``: ReLU MLP, then (``bounded``) the limit map."""
-    net = mlp(3, hidden, chain.dof)
-    return nn.Sequential(*net, *bound_layers(chain)) if bounded else net
+def make_network(chain: KinematicChain, hidden: Sequence[int] = (200, 200, 200)) -> nn.Module:
+    """IK network ``x: [B, 3] -> q: [B, D]``: ReLU MLP, then the limit map (:func:`bound_layers`)."""
+    return nn.Sequential(*mlp(3, hidden, chain.dof), *bound_layers(chain))
 
 
 def target_sampler(chain: KinematicChain) -> Sampler:
@@ -68,16 +85,14 @@ def pair_sampler(chain: KinematicChain, restrict: tuple[int, float, float] | Non
 
 
 class ReachCritic:
-    """``critic(x: [B, 3], y: [N, B, D]) -> -||FK(q) - x||: [N, B]``; ``bounded=False``
-    maps raw outputs into the limits first (same map as :func:`bound_layers`).  A class
+    """``critic(x: [B, 3], y: [N, B, D]) -> -||FK(y) - x||: [N, B]`` for joint angles ``y``.  A class
     rather than a closure so that it pickles into checkpoints (``BestByCritic``, the
     ensemble's :class:`~cntrain.baselines.ik.ClosestReach`): it pickles the chain as plain
     data (:meth:`KinematicChain.to_dict`) and rebuilds it on first use."""
 
-    def __init__(self, chain: KinematicChain, bounded: bool = True) -> None:
+    def __init__(self, chain: KinematicChain) -> None:
         self.chain_spec = chain.to_dict()
         self._chain: KinematicChain | None = chain
-        self.bound = None if bounded else nn.Sequential(*bound_layers(chain))
 
     def __getstate__(self) -> dict[str, Any]:
         return {**self.__dict__, "_chain": None}
@@ -89,14 +104,13 @@ class ReachCritic:
         return self._chain
 
     def __call__(self, x: Tensor, y: Tensor) -> Tensor:
-        q = y if self.bound is None else self.bound(y)
-        scores: Tensor = -(self.chain.fk(q) - x.unsqueeze(0)).norm(dim=-1)
+        scores: Tensor = -(self.chain.fk(y) - x.unsqueeze(0)).norm(dim=-1)
         return scores
 
 
-def ik_critic(chain: KinematicChain, bounded: bool = True) -> Callable[[Tensor, Tensor], Tensor]:
+def ik_critic(chain: KinematicChain) -> Callable[[Tensor, Tensor], Tensor]:
     """The IK critic of Section 4.2 (:class:`ReachCritic`)."""
-    return ReachCritic(chain, bounded)
+    return ReachCritic(chain)
 
 
 def fk_critic(chain: KinematicChain) -> Callable[[Tensor, Tensor], Tensor]:
@@ -127,3 +141,56 @@ def summarize_cm(to_target: Tensor, to_jacobian: Tensor | None = None) -> dict[s
         row["mean_vs_jacobian"] = 100 * float(to_jacobian.double().mean())
         row["std_vs_jacobian"] = 100 * float(to_jacobian.double().std())
     return row
+
+
+@torch.no_grad()
+def fk_distances(net: nn.Module, chain: KinematicChain, q: Tensor) -> Tensor:
+    """``||FK(q) - net(q)||: [M]`` in metres for ``q: [M, D]`` (the FK task's error)."""
+    d: Tensor = (chain.fk(q) - net(q)).norm(dim=-1)
+    return d
+
+
+def summarize_fk(d: Tensor) -> dict[str, float]:
+    """Table 2's row from distances in metres: mean and std in cm, plus median and max."""
+    return {"mean": 100 * float(d.mean()), "std": 100 * float(d.std()), "median": 100 * float(d.median()),
+            "max": 100 * float(d.max())}
+
+
+def ik_task(chain: KinematicChain, hidden: Sequence[int] = (200, 200, 200), n_test: int = 10_000,
+            test_seed: int = 2019, reference_q: Tensor | None = None, first: int = 100) -> Task:
+    """The IK task (Table 3) on ``chain``: targets :func:`target_sampler`, critic :func:`ik_critic`,
+    networks :func:`make_network` ``(chain, hidden)``.  ``evaluate`` gives one network's
+    :func:`summarize_cm` row over ``n_test`` test targets (seed ``test_seed``), and the same over the
+    first ``first`` of them (key ``first{first}``, the paper's 100-target test set); with
+    ``reference_q: [n_test, D]`` (the Jacobian-IK solutions of those targets) it adds the distance
+    to the reference's end-effector (``mean_vs_jacobian``, the paper's metric)."""
+    sample = target_sampler(chain)
+    x_test = sample(n_test, torch.Generator().manual_seed(test_seed))
+    ref_xyz = None if reference_q is None else chain.fk(reference_q.to(x_test.dtype))
+
+    def evaluate(net: nn.Module) -> dict[str, Any]:
+        q, err = reach_errors(net, chain, x_test)
+        vs = None if ref_xyz is None else (chain.fk(q) - ref_xyz).norm(dim=-1)
+        head = summarize_cm(err[:first], None if vs is None else vs[:first])
+        return {**summarize_cm(err, vs), f"first{first}": head}
+
+    return Task("ik", sample=sample, critic=ik_critic(chain),
+                make_network=lambda: make_network(chain, hidden), evaluate=evaluate, paper=IK_PAPER)
+
+
+def fk_task(chain: KinematicChain, hidden: Sequence[int] = (200, 200, 200), n_test: int = 10_000,
+            test_seed: int = 2019) -> Task:
+    """The FK task (Table 2) on ``chain``: joint angles uniform within the limits, critic
+    :func:`fk_critic`, networks ``mlp(D, hidden, 3)``; ``evaluate`` gives one network's
+    :func:`summarize_fk` row over ``n_test`` test configurations (seed ``test_seed``)."""
+
+    def sample(batch_size: int, generator: torch.Generator) -> Tensor:
+        return chain.sample(batch_size, generator)
+
+    q_test = sample(n_test, torch.Generator().manual_seed(test_seed))
+
+    def evaluate(net: nn.Module) -> dict[str, float]:
+        return summarize_fk(fk_distances(net, chain, q_test))
+
+    return Task("fk", sample=sample, critic=fk_critic(chain), make_network=lambda: mlp(chain.dof, hidden, 3),
+                evaluate=evaluate, paper=FK_PAPER)

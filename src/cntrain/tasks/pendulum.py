@@ -20,17 +20,33 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Literal
 
-import gymnasium as gym
 import numba
 import numpy as np
 import torch
 from torch import Tensor
 
+from ..core.trainer import lr_at
+from .base import Task
+
 __all__ = ["PendulumDynamics", "angle_normalize", "obs_to_state", "state_to_obs", "step", "rollout",
-           "rollout_loop", "make_critic", "energy", "energy_deficit_value", "rollout_value", "fit_value",
-           "sample_states", "Planner",
+           "rollout_loop", "make_critic", "energy", "energy_deficit_value", "sample_states", "Planner",
            "run_episodes", "network_planner", "summarize", "make_policy", "bound_torques", "reset_states",
-           "simulate_episodes", "visited_states"]
+           "simulate_planner", "simulate_episodes", "episode_val_score", "chunked_cosine", "task",
+           "PAPER_100", "PAPER_10K"]
+
+# Paper Table 4 (best 100-episode window) and Table 5 (10,000 episodes), Pendulum-v0.
+PAPER_100: dict[str, dict[str, float]] = {
+    "ddpg": {"mean": -134.48, "std": 9.07},
+    "theta1": {"mean": -136.41, "std": 93.25, "geomean": -72.051},
+    "theta2": {"mean": -127.84, "std": 81.79, "geomean": -73.66},
+    "theta3": {"mean": -128.32, "std": 88.72, "geomean": -53.35},
+}
+PAPER_10K: dict[str, dict[str, float]] = {
+    "ddpg": {"mean": -157.48, "std": 19.07},
+    "theta1": {"mean": -143.22, "std": 97.41},
+    "theta2": {"mean": -145.94, "std": 86.98},
+    "theta3": {"mean": -141.23, "std": 101.11},
+}
 
 
 @dataclass(frozen=True)
@@ -202,83 +218,6 @@ def energy_deficit_value(dyn: PendulumDynamics = PendulumDynamics(), target: flo
     return value
 
 
-def rollout_value(policy: torch.nn.Module, steps: int, apply: int = 5,
-                  dyn: PendulumDynamics = PendulumDynamics()) -> Callable[[Tensor, Tensor], Tensor]:
-    """A terminal value for :func:`make_critic` (beyond the paper): the return of a fixed
-    base ``policy`` (``[B, 3] -> [B, >= apply]`` torques) flown closed loop for ``steps``
-    more steps from the state a plan ends in, re-planning every ``apply`` steps as at test
-    time: ``(th [...], thdot [...]) -> [...]``.  Scoring a plan by its H rewards plus
-    this value ranks plans by what the base controller can make of where they leave
-    the pendulum (a rollout policy-improvement step), with no value grid to exploit.
-    Measured: it makes the critic far rougher in the torques than the H-step return
-    (a plan ending near the top decides which way the pendulum falls), and CNT
-    fine-tuned on it degrades (docs/pendulum.md, ablation)."""
-    if steps < 0 or apply < 1 or steps % apply:
-        raise ValueError(f"rollout_value: steps={steps} must be >= 0 and a multiple of apply={apply}")
-
-    @torch.no_grad()
-    def value(th: Tensor, thdot: Tensor) -> Tensor:
-        shape, dtype = th.shape, th.dtype
-        th, thdot = th.reshape(-1).float(), thdot.reshape(-1).float()  # [M]
-        total = torch.zeros_like(th)
-        for _ in range(steps // apply):
-            plan = policy(state_to_obs(th, thdot))[:, :apply].contiguous()  # [M, apply]
-            ret, th, thdot = _rollout_compiled(th, thdot, plan, dyn)
-            total += ret
-        return total.view(shape).to(dtype)
-
-    return value
-
-
-def fit_value(policy: torch.nn.Module, steps: int, apply: int = 5, n_states: int = 65_536,
-              hidden: Sequence[int] = (64, 64), fit_steps: int = 4000, batch_size: int = 1024,
-              lr: float = 1e-3, seed: int = 0, dyn: PendulumDynamics = PendulumDynamics()
-              ) -> tuple[Callable[[Tensor, Tensor], Tensor], dict[str, float]]:
-    """A smooth, learned terminal value (beyond the paper): an MLP ``V(cos th, sin th, thdot)``
-    regressed (mean squared error, Adam with a cosine decay) on the returns of
-    :func:`rollout_value` -- ``policy`` flown ``steps`` steps -- from ``n_states`` states
-    drawn like the training states (th ~ U(-pi, pi), thdot ~ U(-8, 8)).
-
-    The rollout return is nearly a step function of the end state (the base controller
-    swings up or falls back); the fitted MLP is smooth in the state, though the critic it
-    makes stays rough in the torques, which reach the end state through the dynamics
-    (docs/pendulum.md, ablation).  Returns
-    ``(terminal(th [...], thdot [...]) -> [...], fit report)``, the report holding the
-    fit's RMSE on 8,192 held-out states and the rollout returns' std (both per episode return)."""
-    from ..nets import mlp
-
-    gen = torch.Generator().manual_seed(seed)
-    obs = sample_states(n_states + 8192, gen)
-    target = rollout_value(policy, steps, apply, dyn)(*obs_to_state(obs))  # [n + 8192]
-    scale = float(target.std()) or 1.0
-    mean = float(target.mean())
-    z = (target - mean) / scale
-    with torch.random.fork_rng(devices=[]):
-        torch.manual_seed(seed)
-        net = mlp(3, list(hidden), 1)
-    opt = torch.optim.Adam(net.parameters(), lr=lr)
-    sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, fit_steps, eta_min=lr / 50)
-    x_fit, z_fit = obs[:n_states], z[:n_states]
-    for _ in range(fit_steps):
-        idx = torch.randint(n_states, (batch_size,), generator=gen)
-        loss = (net(x_fit[idx]).squeeze(-1) - z_fit[idx]).square().mean()
-        opt.zero_grad(set_to_none=True)
-        loss.backward()
-        opt.step()
-        sched.step()
-    net.eval()
-    with torch.no_grad():
-        rmse = float((net(obs[n_states:]).squeeze(-1) - z[n_states:]).square().mean().sqrt()) * scale
-    report = {"heldout_rmse": rmse, "target_std": scale, "target_mean": mean, "n_states": float(n_states)}
-
-    @torch.no_grad()
-    def value(th: Tensor, thdot: Tensor) -> Tensor:
-        v: Tensor = net(state_to_obs(th.float(), thdot.float())).squeeze(-1)
-        return (v * scale + mean).to(th.dtype)
-
-    return value, report
-
-
 def sample_states(batch_size: int, generator: torch.Generator, max_angle: float = math.pi,
                   max_speed: float = 8.0) -> Tensor:
     """Observations ``[B, 3]`` with th ~ U(-max_angle, max_angle), thdot ~ U(-max_speed, max_speed)."""
@@ -298,6 +237,8 @@ def run_episodes(planner: Planner, seeds: Sequence[int], apply: int = 5, steps: 
     planner is asked for torques from the current observation and the first ``apply``
     are executed.  Up to ``batch`` environments run in lockstep so the planner is
     queried on a batch.  Returns ``(returns [E], theta [E, steps + 1] or None)``."""
+    import gymnasium as gym
+
     if apply < 1 or steps % apply:
         raise ValueError(f"apply={apply} must be >= 1 and divide steps={steps}")
     returns = np.zeros(len(seeds))
@@ -348,19 +289,17 @@ def summarize(returns: np.ndarray, window: int = 100) -> dict[str, float]:
     return out
 
 
-def make_policy(hidden: Sequence[int] = (30, 30, 30), horizon: int = 25, bounded: bool = True,
+def make_policy(hidden: Sequence[int] = (30, 30, 30), horizon: int = 25,
                 dyn: PendulumDynamics = PendulumDynamics()) -> torch.nn.Module:
     """The paper's policy: state ``[B, 3]`` -> next ``horizon`` torques ``[B, horizon]``.
 
-    Three hidden ReLU layers of 30 (paper Section 4.3).  ``bounded``: the output
-    layer is ``max_torque * tanh(linear)``, so every torque lies in [-2, 2] and
-    Eq. 1-3 act on the bounded torques the critic scores.  ``bounded=False`` (for
-    the ablation): raw linear outputs; pair it with ``bound_torques`` in the critic
-    and at test time, so Eq. 1-3 act on the raw outputs instead."""
+    Three hidden ReLU layers of 30 (paper Section 4.3); the output layer is
+    ``max_torque * tanh(linear)``, so every torque lies in [-2, 2] and Eq. 1-3 act on
+    the bounded torques the critic scores."""
     from ..nets import mlp
 
     net = mlp(3, list(hidden), horizon)
-    return torch.nn.Sequential(*net, *bound_torques(dyn)) if bounded else net
+    return torch.nn.Sequential(*net, *bound_torques(dyn))
 
 
 def bound_torques(dyn: PendulumDynamics = PendulumDynamics()) -> torch.nn.Sequential:
@@ -398,23 +337,68 @@ def simulate_episodes(net: torch.nn.Module, obs: Tensor, apply: int = 5, steps: 
                       dyn: PendulumDynamics = PendulumDynamics()) -> Tensor:
     """Closed-loop episodes in the batched dynamics (the real env's twin, tested
     against it): from ``obs: [B, 3]`` query ``net`` every ``apply`` steps and apply
-    the first ``apply`` torques; returns the episode returns ``[B]``."""
-    return visited_states(net, obs, apply, steps, dyn)[0]
-
-
-@torch.no_grad()
-def visited_states(net: torch.nn.Module, obs: Tensor, apply: int = 5, steps: int = 200,
-                   dyn: PendulumDynamics = PendulumDynamics()) -> tuple[Tensor, Tensor]:
-    """The episodes of :func:`simulate_episodes`, also returning where ``net`` was
-    queried: ``(returns [B], observations [B, steps // apply, 3])``."""
+    the first ``apply`` torques; returns the episode returns ``[B]`` (float64)."""
     th, thdot = obs_to_state(obs.double())
     total = torch.zeros_like(th)
-    seen = []
     for _ in range(steps // apply):
-        x = state_to_obs(th, thdot).float()
-        seen.append(x)
-        plan = net(x).double()
+        plan = net(state_to_obs(th, thdot).float()).double()
         for k in range(apply):
             th, thdot, r = step(th, thdot, plan[:, k], dyn)
             total = total + r
-    return total, torch.stack(seen, dim=1)
+    return total
+
+
+def episode_val_score(x0: Tensor, apply: int = 5) -> Callable[[list[torch.nn.Module]], list[float]]:
+    """The trainer's ``val_score`` for the pendulum: each network's mean return over closed-loop
+    episodes from the validation starts ``x0: [E, 3]`` (:func:`simulate_episodes`, re-planning
+    every ``apply`` steps), so every network is kept where it flies best, not where its 25-step
+    critic is best (which keeps networks that fail closed loop)."""
+
+    def score(networks: list[torch.nn.Module]) -> list[float]:
+        return [float(simulate_episodes(net, x0, apply).mean()) for net in networks]
+
+    return score
+
+
+def chunked_cosine(lr: float, lr_final: float, every: int, max_steps: int) -> Callable[[int], float]:
+    """The pendulum's learning rate as a trainer ``lr_schedule``: a cosine from ``lr`` down to
+    ``lr_final`` over steps ``0..c`` where ``c`` is the end of the current ``every``-step chunk
+    (the next evaluation, at most ``max_steps``), so the rate sweeps down to ``lr_final`` before
+    every evaluation, from peaks that shrink as training goes on.  ``step`` is 0-based."""
+    if every < 1 or max_steps < 1:
+        raise ValueError(f"chunked_cosine: every={every} and max_steps={max_steps} must be >= 1")
+
+    def at(step: int) -> float:
+        end = min(max_steps, -(-(step + 1) // every) * every)
+        return lr_at(step, end, lr, "cosine", lr_final, 0)
+
+    return at
+
+
+def task(hidden: Sequence[int] = (30, 30, 30), horizon: int = 25, apply: int = 5,
+         terminal_weight: float = 0.0, episodes: int = 100, eval_seed: int = 10_000) -> Task:
+    """The pendulum as a :class:`~cntrain.tasks.base.Task` (paper Section 4.3).
+
+    ``sample``: states th ~ U(-pi, pi), thdot ~ U(-8, 8) (every state the controller can meet);
+    ``critic``: the ``horizon``-step return of each plan (:func:`make_critic`), plus
+    ``terminal_weight`` x the energy-deficit value of its end state when ``terminal_weight > 0``
+    (beyond the paper, :func:`energy_deficit_value`); ``make_network``: the ``2 tanh``-bounded
+    policy (:func:`make_policy`); ``evaluate``: :func:`summarize` (mean, std, geomean) of the returns
+    of ``episodes`` gymnasium episodes from ``reset(seed=eval_seed + e)``, ``horizon`` planned /
+    ``apply`` applied; ``paper``: Table 4 (best 100-episode window)."""
+    if terminal_weight < 0 or not math.isfinite(terminal_weight):
+        raise ValueError(f"task: terminal_weight must be finite and >= 0 (0: none), got {terminal_weight}")
+    terminal: Callable[[Tensor, Tensor], Tensor] | None = None
+    if terminal_weight > 0:
+        value = energy_deficit_value()
+        terminal = value
+        if terminal_weight != 1.0:
+            def terminal(th: Tensor, thdot: Tensor) -> Tensor:
+                return terminal_weight * value(th, thdot)
+
+    def evaluate(net: torch.nn.Module) -> dict[str, float]:
+        returns = run_episodes(network_planner(net), range(eval_seed, eval_seed + episodes), apply=apply)[0]
+        return summarize(returns)
+
+    return Task("pendulum", sample=sample_states, critic=make_critic(terminal=terminal),
+                make_network=lambda: make_policy(hidden, horizon), evaluate=evaluate, paper=PAPER_100)
