@@ -118,39 +118,44 @@ def test_critic_with_aim_prefers_early_strikes_and_rejects_aims_outside_the_bin(
     early = torch.cat([torch.full((10,), -30.0), torch.full((30,), 30.0)])
     late = torch.cat([torch.zeros(1), torch.full((10,), -30.0), torch.full((29,), 30.0)])
     x, y = _window([5]), torch.stack([early, late])[:, None]  # y: [N=2, B=1, 40]
-    for kind in ("plain", "dense"):
-        centre = drum.make_critic(CFG, kind)(x, y)[:, 0]
-        aimed = drum.make_critic(CFG, kind, aim_ms=-3.0)(x, y)[:, 0]  # bump at 51.5 ms
-        assert centre[1] > centre[0] and aimed[0] > aimed[1], kind
+    centre = drum.make_critic(CFG)(x, y)[:, 0]
+    aimed = drum.make_critic(CFG, aim_ms=-3.0)(x, y)[:, 0]  # bump at 51.5 ms
+    assert centre[1] > centre[0] and aimed[0] > aimed[1]
     with pytest.raises(ValueError, match="aim_ms must lie inside the bin"):
         drum.make_critic(CFG, aim_ms=5.0)
 
 
-def test_plain_critic_scores_a_strike_on_time() -> None:
+def test_critic_scores_a_strike_on_time_above_one_a_bin_or_two_off() -> None:
     # full-speed down stroke from rest at the top sounds at t = 50 ms (bin 5), then lift
     y = torch.cat([torch.full((1, 1, 10), -30.0), torch.full((1, 1, 30), 30.0)], -1)
-    on_time = drum.make_critic(CFG, "plain")(_window([5]), y).item()
-    late_bin = drum.make_critic(CFG, "plain")(_window([6]), y).item()
-    assert on_time > 0.5 and late_bin < 0.01  # the bumps sit at the bin centre, 54.5 ms
+    on_time, one_off, two_off = (drum.make_critic(CFG)(_window([b]), y).item() for b in (5, 6, 7))
+    # the 3 ms onset cosine is lost a bin off (bumps at the bin centre, 54.5 ms); the 20 ms one fades
+    assert on_time - one_off > 0.9 and one_off > two_off
 
 
-def test_plain_critic_ties_silent_networks_and_dense_ranks_them() -> None:
+def test_critic_ranks_silent_networks_that_onset_cosines_tie() -> None:
     x = _window([8], phi=0.3)
     still = torch.zeros(40)
     creep = torch.full((40,), -2.0)  # drifts down slowly: silent contact, but closer to a strike
     y = torch.stack([still, creep])[:, None]  # [N=2, B=1, 40]
-    plain = drum.make_critic(CFG, "plain")(x, y)
-    assert plain[0].item() == plain[1].item() == 0.0
-    dense = drum.make_critic(CFG, "dense")(x, y)
+    state = StickState(torch.full((2,), 0.3), torch.zeros(2), torch.zeros(2, 0))
+    trace = simulate(state, commands_to_ms(y[:, 0], CFG), CFG)
+    assert not trace.onsets.any()  # neither sounds: every onset cosine ties them at 0
+    onsets = trace.onsets.float()
+    assert drum.train_cosine(x[:, 2:22].expand(2, 20), onsets, CFG, 3.0).tolist() == [0.0, 0.0]
+    dense = drum.make_critic(CFG)(x, y)  # the soft strike train tells them apart
     assert dense[1].item() > dense[0].item()
 
 
-def test_dense_critic_floor_keeps_a_real_strike_above_a_faint_one() -> None:
-    x = _window([5])
-    y = torch.stack([torch.full((40,), -30.0), torch.full((40,), -12.0)])[:, None]
-    y[:, :, 10:] = 30.0
-    soft = drum.make_critic(CFG, "soft")(x, y)
-    assert soft[0].item() > soft[1].item()
+def test_train_cosine_floor_scores_a_faint_train_by_its_amplitude() -> None:
+    target = torch.zeros(1, 20)
+    target[0, 3] = 1  # bin centre 34.5 ms
+    strike = torch.zeros(1, 200)
+    strike[0, 35] = 1
+    full = drum.train_cosine(target, strike, CFG, 3.0, floor=0.5).item()
+    assert full == pytest.approx(drum.train_cosine(target, strike, CFG, 3.0).item())  # above the floor
+    # a tenth of the strike: its norm is under half the target's, so it scores 0.1 / 0.5 of it
+    assert drum.train_cosine(target, 0.1 * strike, CFG, 3.0, floor=0.5).item() == pytest.approx(0.2 * full)
 
 
 def test_rebounds_hand_worked() -> None:
@@ -159,6 +164,8 @@ def test_rebounds_hand_worked() -> None:
     onsets[1, [0, 20, 41]] = 1  # exactly 20 ms apart, then 21
     assert drum.rebounds(onsets, 20).tolist() == [2.0, 1.0, 0.0]
     assert drum.rebounds(onsets, 6).tolist() == [1.0, 0.0, 0.0]
+    with pytest.raises(ValueError, match="rebound_penalty"):
+        drum.make_critic(CFG, rebound_penalty=-1.0)
     with pytest.raises(ValueError, match="rebound_ms"):
         drum.rebounds(onsets, 0)
 
@@ -169,39 +176,10 @@ def test_rebound_penalty_costs_each_sounding_rebound() -> None:
     y = torch.full((2, 1, 40), 30.0)
     y[:, :, :10] = -30.0
     y[1, :, 10:14] = -30.0  # network 2 keeps pressing: the stick comes back and strikes again
-    base = drum.make_critic(CFG, "dense")(x, y)
-    cost = drum.make_critic(CFG, "dense", rebound_penalty=2.0)(x, y)
+    base = drum.make_critic(CFG)(x, y)
+    cost = drum.make_critic(CFG, rebound_penalty=2.0)(x, y)
     assert cost[0].item() == base[0].item()  # one clean strike: no cost
     assert cost[1].item() == pytest.approx(base[1].item() - 2.0)
-
-
-def test_window_strict_cosine_hand_worked() -> None:
-    bins = torch.zeros(4, 3)
-    bins[0, 1] = 1  # target in bin 1 = ms 10-19
-    bins[1, 1] = 1
-    bins[2, [0, 2]] = 1
-    onsets = torch.zeros(4, 30)
-    onsets[0, 19] = 1  # last ms of the bin: exact
-    onsets[1, 20] = 1  # 1 ms outside: wrong
-    onsets[2, [3, 5, 25]] = 1  # two in bin 0, one in bin 2: (2 + 1) / (sqrt(2) sqrt(5))
-    got = drum.window_strict_cosine(bins, onsets, 10)  # row 3: both empty
-    assert got.tolist() == pytest.approx([1.0, 0.0, 3 / (2**0.5 * 5**0.5), 1.0])
-    with pytest.raises(ValueError, match="3 x 10 ms"):
-        drum.window_strict_cosine(bins, onsets[:, :25], 10)
-
-
-def test_strict_weight_adds_the_windows_strict_cosine() -> None:
-    x, y = _random_windows(16)
-    base = drum.make_critic(CFG, "dense")(x, y)
-    with_strict = drum.make_critic(CFG, "dense", strict_weight=2.0)(x, y)
-    n, b, k = y.shape
-    u = torch.cat([commands_to_ms(y.reshape(n * b, k), CFG), torch.zeros(n * b, 50)], -1)
-    xs = x.repeat(n, 1)
-    trace = simulate(StickState(xs[:, 0] * CFG.phi_max, xs[:, 1] * CFG.command_scale,
-                                torch.zeros(n * b, 0)), u, CFG)
-    strict = drum.window_strict_cosine(xs[:, 2:27], (trace.loudness > 0).float(), CFG.bin_ms)
-    assert (with_strict - base).flatten().tolist() == pytest.approx((2.0 * strict).tolist(), abs=1e-5)
-    assert strict.min() < 1.0  # random commands miss somewhere: the term is not constant
 
 
 def _random_windows(b: int, seed: int = 0) -> tuple[torch.Tensor, torch.Tensor]:
@@ -212,60 +190,12 @@ def _random_windows(b: int, seed: int = 0) -> tuple[torch.Tensor, torch.Tensor]:
     return drum.window_inputs(state, bins, CFG), y
 
 
-def test_plant_spread_zero_is_the_nominal_critic_and_draws_are_a_function_of_x() -> None:
-    x, y = _random_windows(32)
-    nominal = drum.make_critic(CFG)(x, y)
-    zero = drum.make_critic(CFG, plant_spread=drum.PlantSpread(0.0, 0, groups=4))(x, y)
-    torch.testing.assert_close(zero, nominal, rtol=0, atol=0)
-    spread = drum.PlantSpread(0.2, 3, groups=4)
-    randomised = drum.make_critic(CFG, plant_spread=spread)
-    a, b = randomised(x, y), randomised(x, y)
-    torch.testing.assert_close(a, b, rtol=0, atol=0)  # same x: same plants (resumable)
-    assert not torch.equal(a, nominal)
-    plants = spread.draw(CFG.plant, x)
-    assert len({p.tau_s for p in plants}) == 4
-    assert all(0.8 * CFG.plant.u_max <= p.u_max <= 1.2 * CFG.plant.u_max and 0 <= p.delay_ms <= 3
-               for p in plants)
-    assert spread.draw(CFG.plant, x + 1e-3) != plants
-
-
-def test_plant_spread_plays_each_group_on_its_own_plant_shared_by_the_networks() -> None:
-    x, y = _random_windows(8)
-    y = y[:1].expand(3, 8, 40)  # three identical networks: identical scores, whatever the plant
-    spread = drum.PlantSpread(0.2, 3, groups=2)
-    scores = drum.make_critic(CFG, plant_spread=spread)(x, y)
-    assert torch.equal(scores[0], scores[1]) and torch.equal(scores[1], scores[2])
-    # group 1 (windows 4..7) alone, on its plant, gives the same scores
-    plant = spread.draw(CFG.plant, x)[1]
-    one = drum.make_critic(dataclasses.replace(CFG, plant=plant))(x[4:], y[:, 4:])
-    torch.testing.assert_close(scores[:, 4:], one, rtol=0, atol=0)
-    with pytest.raises(ValueError, match="multiple of the plant groups"):
-        drum.make_critic(CFG, plant_spread=drum.PlantSpread(0.2, 0, groups=3))(x, y)
-    with pytest.raises(ValueError, match="spread"):
-        drum.PlantSpread(1.5)
-
-
-def test_plant_spread_nominal_groups_play_the_nominal_plant() -> None:
-    x, y = _random_windows(16)
-    spread = drum.PlantSpread(0.2, 3, groups=4, nominal_groups=2)
-    plants = spread.draw(CFG.plant, x)
-    assert plants[:2] == [CFG.plant, CFG.plant] and CFG.plant not in plants[2:]
-    assert plants[2:] == drum.PlantSpread(0.2, 3, groups=4).draw(CFG.plant, x)[2:]  # same draws
-    scores = drum.make_critic(CFG, plant_spread=spread)(x, y)
-    torch.testing.assert_close(scores[:, :8], drum.make_critic(CFG)(x[:8], y[:, :8]), rtol=0, atol=0)
-    assert "2 of them nominal" in spread.describe()
-    with pytest.raises(ValueError, match="nominal_groups"):
-        drum.PlantSpread(0.2, 3, groups=4, nominal_groups=4)
-
-
 def test_height_penalty_costs_the_mean_height_above_the_free_height() -> None:
     # a stick held still at 0.5 rad (zero commands) and one at rest on the head
     x = torch.cat([_window([], phi=0.5), _window([], phi=0.0)])
     y = torch.zeros(3, 2, 40)
     base = drum.make_critic(CFG)(x, y)
-    cost = drum.make_critic(CFG, height_penalty=2.0, height_free=0.0)(x, y)
-    torch.testing.assert_close(base - cost, torch.tensor([[1.0, 0.0]]).expand(3, 2))
-    above = drum.make_critic(CFG, height_penalty=2.0, height_free=0.2)(x, y)  # only the 0.3 rad above
+    above = drum.make_critic(CFG, height_penalty=2.0)(x, y)  # only the 0.3 rad above HEIGHT_FREE = 0.2
     torch.testing.assert_close(base - above, torch.tensor([[0.6, 0.0]]).expand(3, 2))
 
 
@@ -282,8 +212,6 @@ def test_corners_are_the_box_ends_and_the_critic_averages_the_three_plants() -> 
     mean = drum.make_critic(CFG, corners=box)(x, y)
     torch.testing.assert_close(mean, sum(each) / 3)
     assert not torch.allclose(each[0], each[1])  # the corners do change the scores
-    with pytest.raises(ValueError, match="not both"):
-        drum.make_critic(CFG, corners=box, plant_spread=drum.PlantSpread())
     with pytest.raises(ValueError, match="corner spread"):
         drum.PlantCorners(1.0)
 
@@ -299,11 +227,6 @@ def test_corners_rank_a_stroke_that_is_late_on_the_slow_plant_below_one_that_is_
     robust = drum.make_critic(CFG, corners=drum.PlantCorners(0.2, 2))(both, y)[0]
     assert nominal[0] > 0 and nominal[1] > 0
     assert robust[1] - robust[0] > nominal[1] - nominal[0]
-
-
-def test_unknown_critic_kind() -> None:
-    with pytest.raises(ValueError, match="plain"):
-        drum.make_critic(CFG, "nope")  # type: ignore[arg-type]
 
 
 # -- inputs and playback -----------------------------------------------------------------
@@ -345,18 +268,17 @@ def test_network_maps_32_inputs_to_bounded_commands() -> None:
     assert y.shape == (5, 40) and y.abs().max() <= 30.0
 
 
-@pytest.mark.parametrize("kind", ["mlp", "conv"])
-def test_headroom_bounds_outputs_past_the_limit_and_the_plant_clips(kind: str) -> None:
+def test_headroom_bounds_outputs_past_the_limit_and_the_plant_clips() -> None:
     torch.manual_seed(0)
     x = torch.randn(64, 32) * 100
-    y = drum.make_network(CFG, (16,), kind, headroom=1.5)(x)
+    y = drum.make_network(CFG, (16,), headroom=1.5)(x)
     assert y.abs().max() <= 45.0 and y.abs().max() > 30.0  # not bounded at the plant's limit
     state = StickState.rest(64, 0.5)
     same = simulate(state, commands_to_ms(y, CFG), CFG)
     clipped = simulate(state, commands_to_ms(y.clamp(-30, 30), CFG), CFG)
     assert torch.equal(same.phi, clipped.phi)  # beyond the limit is the limit
     with pytest.raises(ValueError, match="headroom"):
-        drum.make_network(CFG, (16,), kind, headroom=0.5)
+        drum.make_network(CFG, (16,), headroom=0.5)
 
 
 # -- test material -----------------------------------------------------------------------
@@ -374,8 +296,16 @@ def test_random_rhythms_are_seeded_playable_and_spaced() -> None:
 
 def test_training_windows_hold_states_and_bins() -> None:
     x = training_windows(2, CFG, seed=5)
-    assert x.shape == (2 * 50, 32)
-    assert (x[:, 0] >= 0).all() and (x[:, 0] <= 1).all() and x[:, 2:].sum() > 0
+    assert x.shape == (2 * 50, 32)  # window-major: row w * 2 + r is window w of rhythm r
+    rhythms, phi0, omega0 = random_rhythms(2, CFG, seed=5, with_states=True)
+    bins = to_grid(rhythms, 10_000).view(2, -1, CFG.bin_ms).amax(-1)  # [rhythms, 1000 bins]
+    for w in (0, 7, 49):
+        for r in range(2):
+            row = x[w * 2 + r]
+            assert row[0] == phi0[r, w] / CFG.phi_max and row[1] == omega0[r, w] / CFG.command_scale
+            ahead = bins[r, 20 * w : 20 * w + 30]  # the window's 20 bins and 10 of look-ahead
+            assert torch.equal(row[2:2 + len(ahead)], ahead)
+    assert x[:, 2:].sum() > 0 and x[:, 0].std() > 0  # targets and varied stick states
 
 
 def test_metric_patterns_are_regular_with_rests() -> None:
@@ -426,3 +356,23 @@ def test_empty_rhythm_file(tmp_path: Path) -> None:
     r = read_rhythm_file(p)
     assert len(r.onsets_ms) == 0 and r.duration_ms == 1000
     assert drum.strict_cosine(r.onsets_ms, [], r.duration_ms) == 1.0
+
+
+# -- the task interface ------------------------------------------------------------------
+
+def test_task_puts_windows_critic_network_and_table_6_together() -> None:
+    from cntrain.baselines.stroke import StrokeController
+
+    windows = training_windows(2, CFG, seed=5)
+    task = drum.task(CFG, windows=windows, hidden=(8,), n_test=1, test_duration_ms=2000)
+    assert task.name == "drum" and task.paper == {"cnt": {"sim": 1.0, "real": 0.86}}
+    x = task.sample(16, torch.Generator().manual_seed(0))
+    assert x.shape == (16, 32) and torch.equal(x, task.inputs(16, 0))  # drawn by the generator alone
+    assert all(any(torch.equal(row, w) for w in windows) for row in x)  # rows of the given windows
+    nets = [task.make_network() for _ in range(3)]
+    y = torch.stack([n(x) for n in nets])
+    assert y.shape == (3, 16, 40) and task.critic(x, y).shape == (3, 16)
+    assert task.evaluate is not None
+    scores = task.evaluate(StrokeController(CFG))  # type: ignore[arg-type]
+    # the scripted controller's Table 6 figures (README): exact in simulation, 0.656 on the stand-in
+    assert scores["sim"] > 0.99 and scores["real"] == pytest.approx(0.6557, abs=2e-3)

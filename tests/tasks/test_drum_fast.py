@@ -9,7 +9,7 @@ import pytest
 import torch
 
 from cntrain.baselines.stroke import StrokeController
-from cntrain.tasks import drum
+from cntrain.tasks import drum, drum_critic
 from cntrain.tasks.drum_material import StrokeModel, random_rhythms, to_grid
 from cntrain.tasks.drum_plant import DrumConfig, StickState, simulate, simulate_loop
 
@@ -79,7 +79,7 @@ def test_cropped_conv_policy_equals_full_convolutions(channels: tuple[int, ...],
 
 def test_critic_kernels_only_lose_subnormal_tails() -> None:
     for sigma in (3.0, 20.0):
-        bumps, smooth = drum._kernels(25, CFG.bin_ms, 250, sigma)
+        bumps, smooth = drum_critic._kernels(25, CFG.bin_ms, 250, sigma)
         t = torch.arange(250, dtype=torch.float32)
         unflushed = torch.exp(-((t[:, None] - t[None, :]) ** 2) / (2 * sigma**2))
         tiny = torch.finfo(torch.float32).tiny
@@ -88,8 +88,9 @@ def test_critic_kernels_only_lose_subnormal_tails() -> None:
         assert bumps.min() == 0 or bumps[bumps > 0].min() >= torch.finfo(torch.float32).tiny
     g = torch.Generator().manual_seed(0)
     faint = torch.rand(6, 250, generator=g) * 1e-9
-    _, smooth = drum._kernels(25, CFG.bin_ms, 250, 3.0)
-    assert torch.allclose(drum._smooth(faint, smooth), (faint.double() @ smooth.double()).float(), rtol=1e-6)
+    _, smooth = drum_critic._kernels(25, CFG.bin_ms, 250, 3.0)
+    exact = (faint.double() @ smooth.double()).float()
+    assert torch.allclose(drum_critic._smooth(faint, smooth), exact, rtol=1e-6)
 
 
 def test_compiled_stroke_controller_equals_its_reference() -> None:
@@ -110,17 +111,3 @@ def test_compiled_stroke_controller_plays_like_its_reference_on_a_mismatched_pla
     ctl = StrokeController(CFG)
     fast, ref = drum.play(ctl, grid, CFG, plant), drum.play(ctl.reference, grid, CFG, plant)
     assert torch.equal(fast.inputs, ref.inputs) and torch.equal(fast.loudness, ref.loudness)
-
-
-def test_bfloat16_policy_is_close_to_float32_and_trains() -> None:
-    torch.manual_seed(0)
-    full = drum.ConvPolicy(CFG, (16, 16))
-    half = drum.ConvPolicy(CFG, (16, 16), precision="bfloat16")
-    half.load_state_dict(full.state_dict())
-    x = torch.randn(32, 32)
-    y = half(x)
-    assert y.dtype == torch.float32 and torch.allclose(y, full(x), atol=0.5)  # rad/s, of +-30
-    y.sum().backward()
-    assert all(p.grad is not None and p.grad.dtype == torch.float32 for p in half.parameters())
-    with pytest.raises(ValueError, match="precision"):
-        drum.ConvPolicy(CFG, precision="half")  # type: ignore[arg-type]

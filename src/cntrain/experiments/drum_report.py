@@ -8,17 +8,18 @@ from typing import Any
 
 import numpy as np
 
-from ..tasks.drum import PlantCorners, PlantSpread, Playback
+from ..tasks.drum import PAPER, PlantCorners, Playback
+from ..tasks.drum_critic import HEIGHT_FREE
 from ..tasks.drum_material import Rhythm
 from ..tasks.drum_plant import DrumConfig
 
-__all__ = ["PAPER", "table", "plot_performance"]
-
-# Table 6 of the paper: cosine similarity of CNT's strikes (one network).
-PAPER = {"cnt": {"sim": 1.0, "real": 0.86}}
+__all__ = ["table", "plot_performance"]
 
 LABELS = {"theta1": "theta_1 (CNT)", "theta2": "theta_2 (CNT)", "theta3": "theta_3 (CNT)",
+          "ensemble": "ensemble (CNT, output average)",
           "scripted": "scripted stroke controller (model-based)", "phi": "phi (supervised)"}
+PICK = {"random": "paper: one at random", "best": "beyond the paper: the best kept validation score",
+        "ensemble": "beyond the paper: the output average of all networks"}
 
 
 def _f(x: Any, digits: int = 3) -> str:
@@ -28,6 +29,7 @@ def _f(x: Any, digits: int = 3) -> str:
 def table(results: dict[str, Any]) -> str:
     """``table.md``: our cosines beside the paper's 1.0 / 0.86."""
     rows, cfg = results["rows"], results["config"]
+    cnt_keys = {k for k in LABELS if k.startswith("theta") or k == "ensemble"}
     head = ["method", "sim cosine", "real cosine (stand-in)", "sim timing error (ms)",
             "sim: random / metric", "real, plant only", "paper sim", "paper real"]
     lines = ["# Drum strikes (paper Table 6): strict 10 ms cosine similarity", "",
@@ -40,36 +42,27 @@ def table(results: dict[str, Any]) -> str:
             cells = [label, "impossible", "impossible", "—", "no labels: no target commands exist",
                      "—", "—", "—"]
         else:
-            cnt = key.startswith("theta")
+            cnt = key in cnt_keys
             cells = [label, _f(r["sim"]), _f(r["real"]), _f(r["sim_ms_error"], 2),
                      f"{_f(r['sim_random'])} / {_f(r['sim_metric'])}", _f(r["real_plant_only"]),
                      _f(PAPER["cnt"]["sim"], 2) if cnt else "—", _f(PAPER["cnt"]["real"], 2) if cnt else "—"]
         lines.append("| " + " | ".join(cells) + " |")
     perf = results["performance"]
-    spread = PlantSpread.unless_nominal(cfg.plant_spread, cfg.plant_max_delay_ms, cfg.plant_groups,
-                                     cfg.plant_nominal_groups)
-    pick = ("paper: one at random" if cfg.selection == "random"
-            else "beyond the paper: the best kept validation score")
     lines += [
         "",
         f"- budget `{results['budget']}`"
         + (f", recipe `{cfg.recipe}` (beyond the paper)" if cfg.recipe != "paper" else "")
         + f": {results['steps']} steps ({results['samples_seen']} windows), "
         f"stop: {results['stop_reason']}, training {results['train_wall_s']:.0f} s, total "
-        f"{results['wall_s']:.0f} s; network `{cfg.network}` {list(cfg.hidden)}, batch {cfg.batch_size}, "
-        f"critic `{cfg.critic}`, validation `{cfg.validation}`"
-        + (f" (floor {cfg.robust_floor:g})" if cfg.validation == "floor" else "")
-        + f", headroom {cfg.headroom:g}"
-        + (f", training plants randomised ({spread.describe()})" if spread else "")
-        + (f", critic {PlantCorners(cfg.corner_spread, cfg.corner_delay_ms).describe()}"
-           if cfg.corners else "")
+        f"{results['wall_s']:.0f} s; conv policy {list(cfg.hidden)}, batch {cfg.batch_size}, dense critic, "
+        f"strict closed-loop validation, headroom {cfg.headroom:g}"
+        + (f", critic {PlantCorners().describe()}" if cfg.corners else "")
         + (f", rebound penalty {cfg.rebound_penalty:g}" if cfg.rebound_penalty else "")
-        + (f", height penalty {cfg.height_penalty:g} above {cfg.height_free:g} rad"
-           if cfg.height_penalty else "")
+        + (f", height penalty {cfg.height_penalty:g} above {HEIGHT_FREE:g} rad" if cfg.height_penalty else "")
         + (f", critic aims {cfg.aim_ms:+g} ms from the bin centre" if cfg.aim_ms else "")
-        + (f", {cfg.n_replay_metric} metric patterns per replay round" if cfg.n_replay_metric else "")
+        + (f", exploration noise {cfg.explore_sigma:g} rad/s" if cfg.explore_sigma else "")
         + "; "
-        f"inference network ({pick}): {results['chosen']}.",
+        f"inference network ({PICK[cfg.selection]}): {results['chosen']}.",
         f"- sim: {results['sim_set']['random']} held-out playable random rhythms + "
         f"{results['sim_set']['metric']} metric patterns, {cfg.test_duration_ms / 1000:g} s each, nominal "
         "plant; mean per-rhythm cosine.",
@@ -93,10 +86,11 @@ def table(results: dict[str, Any]) -> str:
     return "\n".join(lines) + "\n"
 
 
-def plot_performance(path: Path, performance: Rhythm, cnt: Playback, chosen: int, scripted: Playback,
-                     start_s: float, cfg: DrumConfig) -> None:
-    """Piano roll of 2 s of the performance (target bins; onsets of the chosen network and
-    of the scripted controller, on the mismatched plant) and the stick angle under it."""
+def plot_performance(path: Path, performance: Rhythm, cnt: Playback, chosen: int, label: str,
+                     scripted: Playback, start_s: float, cfg: DrumConfig) -> None:
+    """Piano roll of 2 s of the performance (target bins; onsets of the chosen network, row
+    ``chosen`` of ``cnt`` named ``label``, and of the scripted controller, on the mismatched
+    plant) and the stick angle under it."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -110,7 +104,7 @@ def plot_performance(path: Path, performance: Rhythm, cnt: Playback, chosen: int
     for tau in targets:
         start = math.floor(tau / cfg.bin_ms) * cfg.bin_ms
         ax.axvspan(start, start + cfg.bin_ms, ymin=0.68, ymax=0.98, color="0.75")
-    lanes = [("target bins", targets, 2.5), (f"theta_{chosen + 1} (CNT)", cnt.onset_times(chosen), 1.5),
+    lanes = [("target bins", targets, 2.5), (f"{label} (CNT)", cnt.onset_times(chosen), 1.5),
              ("scripted", scripted.onset_times(0), 0.5)]
     for _, times, y in lanes[1:]:
         sel = times[(times >= t0) & (times < t1)]
@@ -119,7 +113,7 @@ def plot_performance(path: Path, performance: Rhythm, cnt: Playback, chosen: int
     ax.set_ylim(0, 3.2)
     ax.set_title("Performance (mismatched plant): target bins vs produced onsets")
     t = np.arange(int(t0), int(t1))
-    bx.plot(t, cnt.phi[chosen, int(t0):int(t1)].numpy(), label=f"theta_{chosen + 1} (CNT)", lw=1.2)
+    bx.plot(t, cnt.phi[chosen, int(t0):int(t1)].numpy(), label=f"{label} (CNT)", lw=1.2)
     bx.plot(t, scripted.phi[0, int(t0):int(t1)].numpy(), label="scripted", lw=1.0, alpha=0.7)
     bx.set_ylabel("stick angle phi (rad)")
     bx.set_xlabel("time (ms)")

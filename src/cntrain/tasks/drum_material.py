@@ -22,8 +22,8 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from .drum import window_inputs
 from .drum_plant import DrumConfig, StickState, simulate
+from .drum_policy import window_inputs
 
 __all__ = ["StrokeModel", "Rhythm", "random_rhythms", "training_windows", "metric_patterns", "to_grid",
            "RhythmFileError", "read_rhythm_file"]

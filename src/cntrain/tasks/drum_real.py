@@ -158,11 +158,9 @@ def _librosa() -> ModuleType:
 
     Its first import compiles and caches numba gufuncs, and two processes doing that at once
     can leave each other half-written cache files that crash the reader (a segfault; numba
-    issue #10128; we hit it running two seeds side by side on a fresh install: 6 and 8 of 10
-    staggered pairs crashed without the lock in two runs, none with it,
-    ``docs/results/librosa-race/``).
-    The lock makes a second process wait and then load the finished cache.  Platforms
-    without ``fcntl`` import without it."""
+    issue #10128), e.g. two seeds started side by side on a fresh install.  The lock makes
+    a second process wait and then load the finished cache.  Platforms without ``fcntl``
+    import without it."""
     try:
         import fcntl
     except ImportError:  # pragma: no cover - Windows
