@@ -302,7 +302,7 @@ def test_eval_pendulum_network_and_sb3_model(tmp_path: Path, capsys: pytest.Capt
 
     torch.manual_seed(0)
     net = task.make_policy(hidden=(8,), horizon=25)
-    cntrain.save_network(tmp_path / "net.pt", net)
+    cntrain.save_network(tmp_path / "net.pt", net, kind="pendulum")
     args = ["eval", "pendulum", "--checkpoint", str(tmp_path / "net.pt"), "--episodes", "3",
             "--eval-seed", "5"]
     assert main(args) == 0
@@ -320,7 +320,9 @@ def test_eval_pendulum_network_and_sb3_model(tmp_path: Path, capsys: pytest.Capt
     assert main([*args, "--apply", "7"]) == 2  # 7 does not divide the 200-step episode
     assert "--apply 7" in capsys.readouterr().err
     train_sb3("sac", steps=50, save=tmp_path / "sac.zip")
-    assert main(["eval", "pendulum", "--checkpoint", str(tmp_path / "sac.zip"), "--episodes", "2"]) == 0
+    sb3 = ["eval", "pendulum", "--checkpoint", str(tmp_path / "sac.zip"), "--episodes", "2"]
+    assert main(sb3) == 2 and "--trust" in capsys.readouterr().err  # cloudpickle: only when trusted
+    assert main([*sb3, "--trust"]) == 0
     assert json.loads(capsys.readouterr().out)["apply"] == 1
 
 

@@ -29,6 +29,7 @@ TensorBoard logging and ``pip install 'cntrain[paper]'`` the paper's experiments
 from ._extras import MissingExtraError
 from .core import (
     BestByCritic,
+    CheckpointError,
     CollaborativeTrainer,
     CriticError,
     EnsembleAverage,
@@ -49,7 +50,7 @@ __version__ = "0.1.0"
 """The installed version of cntrain."""
 
 __all__ = [
-    "BestByCritic", "CollaborativeTrainer", "CriticError", "EnsembleAverage", "FitResult", "History",
-    "MissingExtraError", "StackedEnsemble", "Task", "cnt_losses", "cnt_targets", "load", "mlp",
+    "BestByCritic", "CheckpointError", "CollaborativeTrainer", "CriticError", "EnsembleAverage", "FitResult",
+    "History", "MissingExtraError", "StackedEnsemble", "Task", "cnt_losses", "cnt_targets", "load", "mlp",
     "numpy_critic", "ranks", "save_network",
 ]

@@ -1,5 +1,5 @@
 """Command line: ``cntrain reproduce <experiment>``, ``cntrain eval pendulum``, ``cntrain bench <what>``,
-``cntrain ik solve``.
+``cntrain ik solve``, ``cntrain convert OLD NEW --trust``.
 
 Experiment flags are generated from the experiment's config dataclass (tyro, in the ``paper``
 extra); ``--budget`` (and, where the experiment has named recipes, ``--recipe``) picks the preset
@@ -208,8 +208,6 @@ def _bench_pendulum(args: list[str]) -> int:
 
 
 def _eval(what: str, args: list[str]) -> int:
-    import torch
-
     from .tasks import pendulum as task
 
     p = argparse.ArgumentParser(
@@ -228,20 +226,31 @@ def _eval(what: str, args: list[str]) -> int:
     p.add_argument("--rollout-candidates", type=int, default=256, help="with --rollout: sequences per query")
     p.add_argument("--rollout-sigma", type=float, default=1.5, help="with --rollout: noise std (N m)")
     p.add_argument("--rollout-apply", type=int, default=5, help="with --rollout: torques applied per query")
+    p.add_argument("--trust", action="store_true",
+                   help="allow an SB3 .zip: SB3 files are cloudpickle and run code when loaded, so pass it "
+                        "only for a file you trust")
     ns = p.parse_args(args)
     if ns.episodes < 1:
         raise ValueError("--episodes must be >= 1")
+    if ns.eval_seed < 0:
+        raise ValueError(f"--eval-seed must be >= 0 (episodes start at reset(seed=BASE + e)), "
+                         f"got {ns.eval_seed}")
+    if ns.apply < 1:
+        raise ValueError(f"--apply must be >= 1, got {ns.apply}")
     planner: task.Planner
     if ns.checkpoint.suffix == ".zip":
+        if not ns.trust:
+            raise ValueError(f"{str(ns.checkpoint)!r} is an SB3 model: SB3 files are cloudpickle and run "
+                             "code when loaded, so cntrain loads one only with --trust (a file you trust)")
         from .baselines.sb3 import load_sb3, sb3_planner
 
-        planner, apply = sb3_planner(load_sb3(ns.checkpoint)), 1
+        planner, apply = sb3_planner(load_sb3(ns.checkpoint, trust=True)), 1
     else:
-        from .core.checkpoint import load
+        from .core.checkpoint import check_network_io, load
 
-        net, apply = load(ns.checkpoint), ns.apply
-        with torch.no_grad():
-            horizon = net(torch.zeros(1, 3)).shape[-1]
+        net, apply = load(ns.checkpoint, kind="pendulum"), ns.apply
+        horizon = check_network_io(net, ns.checkpoint, 3, None, "the pendulum state cos, sin, omega",
+                                   "the next torques")
         if not 1 <= apply <= horizon or 200 % apply:
             raise ValueError(
                 f"--apply {apply} must be in [1, {horizon}] (the network's horizon) and divide 200"
@@ -271,6 +280,26 @@ def _eval(what: str, args: list[str]) -> int:
     return 0
 
 
+def _convert(args: list[str]) -> int:
+    from .core.checkpoint import convert
+
+    p = argparse.ArgumentParser(
+        prog="cntrain convert",
+        description="rewrite an old-format checkpoint (a pickle) as a data-only checkpoint; reading the "
+                    "old file unpickles it, which runs any code inside it, so this needs --trust",
+    )
+    p.add_argument("old", type=Path, help="the old checkpoint (.pt)")
+    p.add_argument("new", type=Path, help="where to write the converted checkpoint")
+    p.add_argument("--trust", action="store_true", help="you trust the old file (it runs when unpickled)")
+    ns = p.parse_args(args)
+    if ns.old.resolve() == ns.new.resolve():
+        raise ValueError("cntrain convert: NEW must differ from OLD (keep the old file until the new one "
+                         "loads)")
+    held = convert(ns.old, ns.new, trust=ns.trust)
+    print(f"cntrain: wrote {ns.new} (a {held} checkpoint, format 2)", file=sys.stderr)
+    return 0
+
+
 def _missing_module(exc: ModuleNotFoundError, command: str) -> str | None:
     """The one-line message for an optional dependency that is not installed (None: not one)."""
     name = exc.name or ""
@@ -278,6 +307,12 @@ def _missing_module(exc: ModuleNotFoundError, command: str) -> str | None:
         return None  # a bug of ours, not a missing extra
     package, extra = extra_for(name)
     return f"{command} needs {package}: pip install 'cntrain[{extra}]'"
+
+
+def _one_line(exc: BaseException) -> str:
+    """The message of ``exc`` on one line (an OSError without one: its class and errno text)."""
+    text = " ".join(str(exc).split())
+    return text or type(exc).__name__
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -296,6 +331,8 @@ def _parser() -> argparse.ArgumentParser:
     ev.add_argument("what", choices=["pendulum"])
     ik_cmd = sub.add_parser("ik", help="use a trained IK network: solve", add_help=False)
     ik_cmd.add_argument("what", choices=["solve"])
+    sub.add_parser("convert", help="rewrite an old-format checkpoint you trust: convert OLD NEW --trust",
+                   add_help=False)
     return parser
 
 
@@ -315,9 +352,11 @@ def main(argv: Sequence[str] | None = None) -> int:
             return _eval(ns.what, rest)
         if ns.command == "ik":
             return _ik(ns.what, rest)
+        if ns.command == "convert":
+            return _convert(rest)
         return _bench(ns.what, rest)
-    except (ValueError, FileNotFoundError, MissingExtraError) as exc:
-        print(f"cntrain: error: {exc}", file=sys.stderr)
+    except (ValueError, OSError, MissingExtraError) as exc:  # CheckpointError is a ValueError
+        print(f"cntrain: error: {_one_line(exc)}", file=sys.stderr)
         return 2
     except ModuleNotFoundError as exc:
         message = _missing_module(exc, " ".join(["cntrain", *argv[:2]]))

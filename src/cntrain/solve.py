@@ -12,12 +12,13 @@ from __future__ import annotations
 import csv
 import io
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import torch
 from torch import Tensor, nn
 
-from .core.checkpoint import load, read_checkpoint
+from .core.checkpoint import CheckpointError, check_network_io, inference_network, read_checkpoint
 from .tasks.ik import reach_errors
 from .tasks.kinematics import KinematicChain, load_chain
 
@@ -28,23 +29,43 @@ def load_ik(path: str | Path, urdf: str | Path | None = None, ee: str | None = N
             ) -> tuple[nn.Module, KinematicChain]:
     """``(network x: [B, 3] -> q: [B, D], chain)`` from a checkpoint; ``urdf``/``ee``
     override the chain stored in it (needed for checkpoints that store none)."""
-    ck = read_checkpoint(path)
-    net = load(path)
-    task = ck.get("task") or {}
+    ck = read_checkpoint(path, kind="ik")
+    net = inference_network(ck, path)
+    saved = ck.get("task")
+    task: dict[str, Any] = saved if isinstance(saved, dict) else {}
     if urdf is not None:
+        _check_urdf(urdf)
         chain = load_chain(urdf, ee)
-    elif "chain" in task:
-        chain = KinematicChain.from_dict(task["chain"])
+    elif isinstance(task.get("chain"), dict):
+        try:
+            chain = KinematicChain.from_dict(task["chain"])
+        except (KeyError, TypeError) as exc:
+            raise CheckpointError(f"checkpoint {str(path)!r} stores a kinematic chain of the wrong layout "
+                                  f"({exc}); pass --urdf PATH --ee LINK") from None
     else:
         raise ValueError(f"checkpoint {str(path)!r} stores no kinematic chain; pass --urdf PATH --ee LINK")
-    if task.get("kind", "ik") != "ik":
-        raise ValueError(f"checkpoint {str(path)!r} holds a {task['kind']!r} network, not an IK network; "
-                         "use a checkpoint of `cntrain reproduce ik`")
     if task.get("raw"):  # trained with Eq. 1-3 on pre-tanh outputs: the bounding is outside the network
         from .tasks.ik import bound_layers
 
         net = nn.Sequential(net, *bound_layers(chain)).eval()
+    check_network_io(net, path, 3, chain.dof, "IK targets x, y, z", f"{chain.dof} joint angles of the chain")
     return net, chain
+
+
+def _check_urdf(urdf: str | Path) -> None:
+    """A readable text file, or a one-line error naming ``--urdf`` (the parser then checks the XML)."""
+    p = Path(urdf)
+    if p.is_file():
+        try:
+            p.read_bytes().decode("utf-8")
+        except UnicodeDecodeError:
+            raise ValueError(f"URDF file {str(p)!r} is not a text (UTF-8) file; pass a URDF (XML) file "
+                             "with --urdf") from None
+        except OSError as exc:
+            raise ValueError(f"URDF file {str(p)!r} cannot be read ({exc.strerror or exc}); "
+                             "pass a readable file with --urdf") from None
+    elif p.exists():
+        raise ValueError(f"URDF {str(p)!r} is not a file; pass a URDF (XML) file with --urdf")
 
 
 def read_targets(path: str | Path) -> Tensor:
@@ -59,7 +80,11 @@ def read_targets(path: str | Path) -> Tensor:
         except ValueError as exc:
             raise ValueError(f"targets file {str(p)!r} is not a numeric .npy array: {exc}") from None
     elif p.suffix == ".csv":
-        rows = [r for r in csv.reader(io.StringIO(p.read_text())) if r and any(c.strip() for c in r)]
+        try:
+            text = p.read_text()
+        except UnicodeDecodeError:
+            raise ValueError(f"targets file {str(p)!r} is not a text (UTF-8) CSV file") from None
+        rows = [r for r in csv.reader(io.StringIO(text)) if r and any(c.strip() for c in r)]
         try:
             start = 0 if rows and _numeric(rows[0]) else 1
             arr = np.array([[float(c) for c in r] for r in rows[start:]], dtype=np.float64)

@@ -23,7 +23,7 @@ def test_train_save_load_round_trip(tmp_path: Path) -> None:
     )
     assert wall > 0 and seen == [100, 200, 300]
     obs = np.array([[1.0, 0.0, 0.5], [0.0, 1.0, -3.0]], dtype=np.float32)
-    again = load_sb3(tmp_path / "ddpg.zip")
+    again = load_sb3(tmp_path / "ddpg.zip", trust=True)
     np.testing.assert_allclose(sb3_planner(model)(obs, 0), sb3_planner(again)(obs, 0))
     assert sb3_planner(model)(obs, 0).shape == (2, 1)
 
@@ -43,7 +43,9 @@ def test_errors(tmp_path: Path) -> None:
     with pytest.raises(ValueError, match="unknown SB3 algorithm"):
         train_sb3("ppo", steps=10)  # type: ignore[arg-type]
     with pytest.raises(FileNotFoundError, match="not found"):
-        load_sb3(tmp_path / "missing.zip")
+        load_sb3(tmp_path / "missing.zip", trust=True)
     (tmp_path / "junk.zip").write_text("not a model")
     with pytest.raises(ValueError, match="not a loadable SB3"):
+        load_sb3(tmp_path / "junk.zip", trust=True)
+    with pytest.raises(ValueError, match="--trust"):  # without trust nothing is read
         load_sb3(tmp_path / "junk.zip")

@@ -219,7 +219,7 @@ def test_checkpoint_errors(tmp_path: Path) -> None:
     with pytest.raises(ValueError, match="truncated"):
         cntrain.load(tmp_path / "cut.pt")
     torch.save({"weights": 1}, tmp_path / "foreign.pt")
-    with pytest.raises(ValueError, match="not a cntrain checkpoint"):
+    with pytest.raises(ValueError, match="not a cntrain"):
         cntrain.load(tmp_path / "foreign.pt")
     with pytest.raises(ValueError, match="other settings"):
         make(lr=1e-3).restore(tmp_path / "ok.pt")
@@ -429,3 +429,28 @@ def test_init_from_starts_from_saved_networks_with_fresh_state(tmp_path: Path) -
     for k, v in a.state.best_params.items():
         torch.testing.assert_close(c.ensemble.stacked_state()[k], v)
     assert c.step == 0
+
+
+def test_nan_on_some_validation_inputs_still_keeps_trained_networks() -> None:
+    import math
+
+    def holes(x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:  # NaN wherever x > 0.95 (issue 28)
+        s = critic(x, y)
+        return s.masked_fill((x[:, 0] > 0.95).expand_as(s), float("nan"))
+
+    t = make(critic=holes, nonfinite="worst")
+    start = mae(t.ensemble.network(0))
+    r = t.fit(sampler, max_steps=600, val_inputs=X_VAL, eval_every=100, patience=3)
+    assert all(math.isfinite(v) for row in r.history.val_score for v in row)
+    assert mae(r.network) < start / 2 and r.steps == 600
+    per_eval = int((X_VAL > 0.95).sum()) * 3  # validation's NaN scores are counted too
+    assert r.nonfinite_scores > per_eval * len(r.history.step)
+
+
+def test_a_network_is_kept_from_the_first_evaluation_even_at_minus_inf() -> None:
+    t = make(val_score=lambda nets: [float("nan"), float("-inf"), float("-inf")])
+    initial = {k: v.clone() for k, v in t.ensemble.network(0).state_dict().items()}
+    r = t.fit(sampler, max_steps=10, val_inputs=X_VAL, eval_every=5, patience=None)
+    assert r.history.step == [5, 10]
+    kept = r.networks[0].state_dict()  # before issue 28: the initial weights (never kept at -inf)
+    assert kept.keys() == initial.keys() and not all(torch.equal(kept[k], initial[k]) for k in kept)

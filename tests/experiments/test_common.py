@@ -1,3 +1,4 @@
+import dataclasses
 import json
 
 import pytest
@@ -46,3 +47,25 @@ def test_kinematics_and_griewank_configs_share_the_run_options(name: str, cls: s
     assert issubclass(config, common.RunOptions) and len(dataclasses.fields(config)) <= 30  # issue 27
     assert config().out == Path(out) and module.config_for("quick").budget == "quick"
     assert module.config_for("quick", resume=True).resume  # every one of them can --resume
+
+
+def test_seed_check_bounds_every_seed_of_the_run() -> None:
+    assert common.seed_check(0)[0] and common.seed_check(2**32 - 2, 2)[0]
+    for seed, count in [(-1, 1), (2**32 - 1, 2), (True, 1)]:
+        ok, msg = common.seed_check(seed, count)  # type: ignore[arg-type]
+        assert not ok and msg.startswith("--seed must be")
+
+
+def test_resume_may_change_only_quiet_and_needs_a_checkpoint(tmp_path) -> None:
+    cfg = griewank.config_for("quick", out=tmp_path / "run")
+    common.prepare_out(cfg.out, False, False)
+    common.write_json(cfg.out / "config.json", cfg)
+    again = griewank.config_for("quick", out=tmp_path / "run", resume=True, quiet=True)
+    with pytest.raises(ValueError, match="nothing to resume .* no checkpoints/"):
+        common.prepare_out(again.out, False, True, dataclasses.asdict(again))
+    (cfg.out / "checkpoints").mkdir()
+    (cfg.out / "checkpoints" / "cnt_seed0.pt").write_bytes(b"")
+    assert common.prepare_out(again.out, False, True, dataclasses.asdict(again)) is False
+    changed = griewank.config_for("quick", out=tmp_path / "run", resume=True, seeds=2)
+    with pytest.raises(ValueError, match=r"--seeds \(was 1, now 2\)"):
+        common.prepare_out(changed.out, False, True, dataclasses.asdict(changed))

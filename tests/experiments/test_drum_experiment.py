@@ -72,14 +72,14 @@ def test_bad_rhythm_file_fails_before_any_work(tmp_path: Path, text: str, msg: s
     assert not (tmp_path / "run").exists()
 
 
-def test_empty_performance_is_scored_as_defined(tmp_path: Path) -> None:
+def test_empty_performance_is_refused_before_training(tmp_path: Path) -> None:
+    """An empty rhythm file used to report every "real" cosine as 0.000 after training; now refused."""
     cfg = _tiny(tmp_path, replay_rounds=0, max_steps=2, eval_every=2)
     assert cfg.rhythm_file is not None
     cfg.rhythm_file.write_text("# no onsets at all\n")
-    results = exp.run(cfg)
-    assert results["performance"]["onsets"] == 0
-    scripted = results["rows"]["scripted"]
-    assert scripted["real_onsets_played"] == 0 and scripted["real_plant_only"] == 1.0  # both empty
+    with pytest.raises(ValueError, match="--rhythm-file .* holds no onset times"):
+        exp.run(cfg)
+    assert not (tmp_path / "run" / "results.json").exists()
 
 
 @pytest.mark.parametrize("bad, flag", [

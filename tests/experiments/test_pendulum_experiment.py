@@ -10,6 +10,7 @@ import pytest
 import torch
 
 from cntrain import load
+from cntrain.core.checkpoint import read_checkpoint
 from cntrain.core.trainer import CollaborativeTrainer
 from cntrain.experiments import pendulum as exp
 from cntrain.tasks import pendulum as task
@@ -143,7 +144,7 @@ def test_selection_picks_the_inference_network(tmp_path: Path) -> None:
     rand = exp.run(exp.config_for("quick", out=tmp_path / "random", selection="random", **kw))
     pick = int(torch.randint(3, (1,), generator=torch.Generator().manual_seed(1)))  # the trainer's pick
     assert rand["chosen"] == f"theta{pick + 1}" and rand["rows"] == best["rows"]  # same training, other pick
-    kept = torch.load(tmp_path / "random" / "checkpoints" / "policy.pt", weights_only=False)
+    kept = read_checkpoint(tmp_path / "random" / "checkpoints" / "policy.pt")
     assert kept["chosen"] == pick and all(torch.equal(p, q) for p, q in zip(
         _params(kept["inference"]), _params(kept["networks"][pick]), strict=True))
 
@@ -180,18 +181,18 @@ def test_ctrl_c_keeps_the_checkpoint_and_resume_finishes_the_same_run(
     cfg = exp.config_for("quick", out=tmp_path / "cut", **kw)
     with monkeypatch.context() as m:
         m.setattr(task, "sample_states", interrupting)
-        with pytest.raises(KeyboardInterrupt, match="--resume"):
+        with pytest.raises(KeyboardInterrupt, match="checkpoint saved to"):
             exp.run(cfg)
     ck = tmp_path / "cut" / "checkpoints" / "cnt.pt"
     assert ck.is_file() and not (tmp_path / "cut" / "results.json").exists()
-    assert torch.load(ck, weights_only=False)["state"]["step"] == at_step
+    assert read_checkpoint(ck)["state"]["step"] == at_step
     resumed = exp.run(dataclasses.replace(cfg, resume=True))
-    last = [torch.load(tmp_path / d / "checkpoints" / "cnt.pt", weights_only=False)["ensemble"]
+    last = [read_checkpoint(tmp_path / d / "checkpoints" / "cnt.pt")["ensemble"]
             for d in ("whole", "cut")]
     assert all(torch.equal(last[0][k], last[1][k]) for k in last[0])  # the same training, step for step
     if at_step % TINY["eval_every"] == 0:  # stopped on an evaluation: the same evaluations, the same run
         assert resumed["rows"] == whole["rows"] and resumed["selection"] == whole["selection"]
-        a, b = (torch.load(tmp_path / d / "checkpoints" / "policy.pt", weights_only=False)["networks"]
+        a, b = (read_checkpoint(tmp_path / d / "checkpoints" / "policy.pt")["networks"]
                 for d in ("whole", "cut"))
         assert all(torch.equal(p, q) for x, y in zip(a, b, strict=True)
                    for p, q in zip(_params(x), _params(y), strict=True))

@@ -89,8 +89,14 @@ def train_sb3(
     return model, wall
 
 
-def load_sb3(path: Path) -> BaseAlgorithm:
-    """Load a saved SB3 model (``.zip``); the algorithm is read from the file name or tried in turn."""
+def load_sb3(path: Path, trust: bool = False) -> BaseAlgorithm:
+    """Load a saved SB3 model (``.zip``); the algorithm is read from the file name or tried in turn.
+
+    SB3 files hold cloudpickle data, which runs code when loaded: ``trust=True`` (``--trust`` on the
+    command line) says the file comes from a source you trust; without it nothing is read."""
+    if not trust:
+        raise ValueError(f"SB3 model {path} is cloudpickle data, which runs code when loaded; load it only "
+                         "from a source you trust, with trust=True (--trust)")
     if not path.is_file():
         raise FileNotFoundError(f"SB3 model {path} not found")
     names = [a for a in ALGOS if a in path.stem.lower()] or list(ALGOS)

@@ -1,6 +1,6 @@
 """The critic protocol: ``critic(x: [B, *in], y: [N, B, *out]) -> scores: [N, B]``.
 
-Higher scores are better.  The trainer calls the critic under ``torch.no_grad()``
+Higher scores are better.  The trainer calls the critic under ``torch.no_grad()`` on copies of ``x`` and ``y``
 (CNT never differentiates through it: it may be a simulator, a reward, a
 measurement) and validates every result with :func:`check_scores`.
 
@@ -54,11 +54,12 @@ def _checked(scores: Any, n_networks: int, batch: int, critic: Callable[..., Any
             f"[N, B] = [{n_networks}, {batch}] (one score per network and input; reduce "
             "over output dimensions inside the critic)"
         )
-    if not (scores.is_floating_point() or scores.dtype in (torch.int32, torch.int64)):
+    if not scores.is_floating_point():  # the README: a non-float dtype stops training
         raise CriticError(
-            f"critic {name!r} returned dtype {scores.dtype}; return real-valued scores"
+            f"critic {name!r} returned dtype {scores.dtype}; return float scores "
+            "(e.g. scores.float()): integer scores tie too often to rank"
         )
-    return scores.detach().to(torch.float32 if not scores.is_floating_point() else scores.dtype)
+    return scores.detach()
 
 
 def nonfinite_error(critic: Callable[..., Any], n_bad: int, total: int | str) -> CriticError:
@@ -89,9 +90,11 @@ def check_scores(
 
 
 def _call(critic: Callable[..., Any], x: Tensor, y: Tensor) -> Any:
+    """The critic on copies of ``x`` and ``y``: a critic that writes into its arguments in place
+    cannot change the batch or the outputs that the ranking losses then use."""
     with torch.no_grad():
         try:
-            return critic(x, y.detach())
+            return critic(x.detach().clone(), y.detach().clone())
         except CriticError:
             raise
         except Exception as exc:  # the critic is user code: name it in the message

@@ -213,8 +213,9 @@ class BestByCritic(nn.Module):
     scores highest (beyond the paper, which keeps one network; the joint-range
     ensemble of its Table 3 picks its member the same way).  It costs N forward
     passes and one critic call per batch, so it needs the critic at inference;
-    NaN/inf scores rank last.  To save it in a checkpoint the critic must pickle
-    (a module-level function or class instance, not a closure)."""
+    NaN/inf scores rank last.  A checkpoint holds data only, so it saves with its critic's
+    spec when the critic has a registered one (cntrain's ``ReachCritic``); with any other critic
+    load it with ``cntrain.load(path, model=factory)``."""
 
     def __init__(self, networks: list[nn.Module], critic: Callable[[Tensor, Tensor], Tensor]) -> None:
         super().__init__()

@@ -169,5 +169,8 @@ class _FusedMLP(torch.autograd.Function):
 
 def fused_mlp(x: Tensor, layers: tuple[nn.Module, ...], params: list[Tensor]) -> Tensor:
     """Run N stacked MLPs: ``x: [B, in] -> [N, B, out]`` (``params`` in layer order)."""
+    if params and x.shape[-1] != params[0].shape[-1]:  # broadcasting would hide a wrong width
+        raise RuntimeError(f"inputs have {x.shape[-1]} features, the first Linear layer takes "
+                           f"{params[0].shape[-1]}")
     out: Tensor = _FusedMLP.apply(x, layers, *params)
     return out

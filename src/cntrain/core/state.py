@@ -75,7 +75,9 @@ class FitResult:
     collapses: list[dict[str, float]]
     """Networks that lost most of their gains: ``{"step", "network", "best", "current"}`` per event."""
     nonfinite_scores: int
-    """Critic scores that were NaN/inf during training (ranked last under ``nonfinite="worst"``)."""
+    """Critic scores that were NaN/inf, in training and validation (under ``nonfinite="worst"``
+    ranked last in training, and in validation counted as the worst finite score of that
+    evaluation)."""
 
 
 @dataclass
@@ -116,12 +118,15 @@ class TrainState:
 
         A network collapses when its score falls below its best by more than ``collapse_fraction``
         of ``max(gain since the first evaluation, |best|)`` on two evaluations in a row (one noisy
-        dip is not a collapse; nor is noise after a tiny gain)."""
+        dip is not a collapse; nor is noise after a tiny gain).  The first evaluation's parameters
+        are kept whatever their scores, so a network is always kept from some evaluation."""
+        first = self.first_val is None
+        scores = [s if s == s else -math.inf for s in scores]  # NaN (a val_score hook's): the worst
         if self.first_val is None:
             self.first_val = list(scores)
         events: list[dict[str, float]] = []
         for i, s in enumerate(scores):
-            if s > self.best_val[i]:
+            if s > self.best_val[i] or first:  # the first evaluation is always kept, even at -inf
                 self.best_val[i] = s
                 for k, v in current.items():
                     self.best_params[k][i] = v[i].detach()
@@ -134,7 +139,7 @@ class TrainState:
                                "current": s})
         self.collapses += events
         mean = sum(scores) / len(scores)
-        if mean > self.best_mean:
+        if mean > self.best_mean or (first and mean == -math.inf):
             self.best_mean, self.bad_evals = mean, 0
         else:
             self.bad_evals += 1

@@ -21,7 +21,6 @@ run.  Collapse notices go to the ``"cntrain"`` logger (:mod:`logging`, level WAR
 from __future__ import annotations
 
 import logging
-import math
 import signal
 import sys
 import threading
@@ -35,8 +34,8 @@ from torch import Tensor, nn
 from tqdm.auto import tqdm
 
 from .._extras import require_extra
-from .checkpoint import FORMAT, VERSION, atomic_save, read_checkpoint
-from .checks import StepChecks
+from .checkpoint import CheckpointError, check_plain, read_training_state, write_checkpoint
+from .checks import StepChecks, trainer_args, writable_checkpoint
 from .critic import NonFinite, call_critic
 from .ensemble import Backend, EnsembleAverage, StackedEnsemble
 from .ranking import Distance, cnt_losses
@@ -112,44 +111,21 @@ class CollaborativeTrainer:
         val_score: Callable[[list[nn.Module]], Sequence[float]] | None = None,
         explore_sigma: float = 0.0, explore_samples: int = 1,
     ) -> None:
-        if not isinstance(n_networks, int) or n_networks < 2:
-            raise ValueError(f"n_networks must be an integer >= 2 (paper: 3), got {n_networks!r}")
-        if not (lr > 0 and math.isfinite(lr)):
-            raise ValueError(f"lr must be a positive number, got {lr!r}")
-        if not isinstance(batch_size, int) or batch_size < 1:
-            raise ValueError(f"batch_size must be an integer >= 1, got {batch_size!r}")
-        if not callable(lr_schedule) and lr_schedule not in ("constant", "cosine"):
-            raise ValueError(f"lr_schedule must be 'constant', 'cosine' or a function of the step, "
-                             f"got {lr_schedule!r}")
-        if not 0 <= lr_final <= lr:
-            raise ValueError(f"lr_final must be in [0, lr={lr}], got {lr_final!r}")
-        if warmup_steps < 0:
-            raise ValueError(f"warmup_steps must be >= 0, got {warmup_steps!r}")
-        if schedule_steps is not None and schedule_steps < 1:
-            raise ValueError(f"schedule_steps must be >= 1 or None, got {schedule_steps!r}")
-        if nonfinite not in ("raise", "worst"):
-            raise ValueError(f"nonfinite must be 'raise' or 'worst', got {nonfinite!r}")
-        if selection not in ("random", "best", "ensemble"):
-            raise ValueError(f"selection must be random|best|ensemble, got {selection!r}")
-        if distance not in ("l1", "l2"):
-            raise ValueError(f"distance must be 'l1' (paper, Eq. 1) or 'l2', got {distance!r}")
-        if not (explore_sigma >= 0 and math.isfinite(explore_sigma)):
-            raise ValueError(f"explore_sigma must be a number >= 0 (0: off), got {explore_sigma!r}")
-        if not isinstance(explore_samples, int) or explore_samples < 1:
-            raise ValueError(f"explore_samples must be an integer >= 1, got {explore_samples!r}")
-        if explore_samples > 1 and not explore_sigma:
-            raise ValueError("explore_samples > 1 needs explore_sigma > 0 (the draws would all be equal)")
-        if not callable(critic):
-            raise ValueError("critic must be callable: critic(x [B, in], y [N, B, out]) -> [N, B]")
+        dev = trainer_args(critic=critic, n_networks=n_networks, lr=lr, batch_size=batch_size,
+                           lr_schedule=lr_schedule, lr_final=lr_final, warmup_steps=warmup_steps,
+                           schedule_steps=schedule_steps, nonfinite=nonfinite, selection=selection,
+                           distance=distance, explore_sigma=explore_sigma, explore_samples=explore_samples,
+                           seed=seed, collapse_fraction=collapse_fraction, device=device)
         if log_dir is not None:  # fail before training, not at its first evaluation
             require_extra("torch.utils.tensorboard", "tensorboard", "CollaborativeTrainer(log_dir=...)")
-        self.critic, self.n, self.lr, self.batch_size, self.seed = critic, n_networks, lr, batch_size, seed
+        self.critic, self.n, self.lr, self.batch_size = critic, n_networks, lr, batch_size
+        self.seed = int(seed)
         self.lr_schedule, self.lr_final, self.warmup = lr_schedule, lr_final, warmup_steps
         self.schedule_steps = schedule_steps
         self.nonfinite, self.selection, self.collapse_fraction = nonfinite, selection, collapse_fraction
         self.distance, self.val_score, self.explore_sigma = distance, val_score, explore_sigma
         self.explore_samples = explore_samples
-        self.log_dir, self.quiet, self.device = log_dir, quiet, torch.device(device)
+        self.log_dir, self.quiet, self.device = log_dir, quiet, dev
         self.task = task
         with torch.random.fork_rng(devices=[]):
             torch.manual_seed(seed)
@@ -243,17 +219,16 @@ class CollaborativeTrainer:
             if len(scores) != self.n:
                 raise ValueError(f"val_score returned {len(scores)} scores for {self.n} networks")
             return scores
-        total = torch.zeros(self.n, dtype=torch.float64)
+        chunks = []  # [N, b] each; under nonfinite="worst" a NaN/inf one counts as the worst finite
         for start in range(0, len(val_inputs), chunk):
             xb = val_inputs[start : start + chunk].to(self.device)
-            s, _ = call_critic(self.critic, xb, self.ensemble(xb), self.nonfinite)
-            total += s.double().sum(dim=1).cpu()
-        return (total / len(val_inputs)).tolist()
+            chunks.append(call_critic(self.critic, xb, self.ensemble(xb), self.nonfinite)[0].double())
+        return self.checks.val_means(chunks, len(val_inputs))
 
     def _evaluate(self, val_inputs: Tensor, writer: Any) -> None:
         st = self.state
-        st.nonfinite_count += self.checks.flush()
         scores = self.validate(val_inputs)
+        st.nonfinite_count += self.checks.flush()  # training's and this validation's
         for event in st.record(scores, self.ensemble.stacked_state(), self.collapse_fraction):
             log.warning("network %d collapsed at step %d: validation score %.4g vs best %.4g",
                         int(event["network"]), st.step, event["current"], event["best"])
@@ -298,6 +273,13 @@ class CollaborativeTrainer:
             trainer.fit(sample, max_steps=10_000, val_inputs=x_val, on_eval=log)
         """
         self.checks.fit_args(inputs, max_steps, val_inputs, eval_every, patience, self.batch_size, on_eval)
+        if checkpoint_path is not None:
+            writable_checkpoint(checkpoint_path)
+        # a restored run that had already stopped on the plateau takes no more steps
+        stop = "patience" if patience is not None and self.state.bad_evals >= patience else "max_steps"
+        first = self._batch(inputs) if self.state.step < max_steps and stop != "patience" else None
+        if first is not None:  # the first step's batch, checked before any step
+            self.checks.first_batch(first, inputs, val_inputs, self.ensemble)
         writer = None
         if self.log_dir is not None:
             from torch.utils.tensorboard import SummaryWriter
@@ -305,9 +287,7 @@ class CollaborativeTrainer:
             writer = SummaryWriter(str(self.log_dir), purge_step=self.state.step)
         bar = tqdm(total=max_steps, initial=self.state.step, disable=self.quiet or not sys.stderr.isatty(),
                    desc="cntrain", unit="step", dynamic_ncols=True)
-        stop, t0, wall0 = "max_steps", time.perf_counter(), self.state.wall_s
-        if patience is not None and self.state.bad_evals >= patience:
-            stop = "patience"  # a restored run that had already stopped on the plateau
+        t0, wall0 = time.perf_counter(), self.state.wall_s
         # Ctrl-C stops at the next step boundary, so the saved state resumes exactly;
         # a second Ctrl-C interrupts at once.
         sigint: list[bool] = []
@@ -321,12 +301,10 @@ class CollaborativeTrainer:
         previous = signal.signal(signal.SIGINT, on_sigint) if main_thread else None
         try:
             while self.state.step < max_steps and stop != "patience":
-                self.train_step(self._batch(inputs), self.schedule_steps or max_steps)
+                x, first = (self._batch(inputs) if first is None else first), None
+                self.train_step(x, self.schedule_steps or max_steps)
                 self.state.wall_s = wall0 + time.perf_counter() - t0
                 bar.update(1)
-                if sigint:
-                    stop = "interrupted"
-                    break
                 if self.state.step % eval_every == 0 or self.state.step == max_steps:
                     self._evaluate(val_inputs, writer)
                     bar.set_postfix(val=f"{sum(self.state.history.val_score[-1]) / self.n:.4g}")
@@ -338,11 +316,14 @@ class CollaborativeTrainer:
                     self.save(checkpoint_path)
                 if stop in ("patience", "callback"):
                     break
+                if sigint:  # Ctrl-C: after this step's evaluation and checkpoint, before the next step
+                    stop = "interrupted"
+                    break
                 if max_time_s is not None and time.perf_counter() - t0 >= max_time_s:
                     stop = "max_time"
                     break
-            if not self.state.history.step or self.state.history.step[-1] != self.state.step:
-                self._evaluate(val_inputs, writer)  # the last parameters are validated too
+            if stop != "interrupted" and self.state.history.step[-1:] != [self.state.step]:
+                self._evaluate(val_inputs, writer)  # the last parameters are validated too (not on Ctrl-C)
                 self._call_back(on_eval)  # training ends anyway
         except KeyboardInterrupt:
             stop = "interrupted"
@@ -397,16 +378,22 @@ class CollaborativeTrainer:
                 "explore_samples": self.explore_samples}
 
     def save(self, path: str | Path) -> None:
-        """Write the whole training state atomically (resumable with :meth:`restore`)."""
+        """Write the whole training state atomically (resumable with :meth:`restore`) as a data-only
+        checkpoint; ``task`` must then be plain data (dicts, lists, strings, numbers)."""
+        check_plain(self.task, "CollaborativeTrainer(task=...) (saved in every checkpoint)")
         self.state.nonfinite_count += self.checks.flush()
         result = self.result or self._result("checkpoint")
-        atomic_save({
-            "format": FORMAT, "version": VERSION, "config": self.config(),
-            "ensemble": self.ensemble.state_dict(), "optimizer": self.opt.state_dict(),
+        write_checkpoint(path, {
+            "kind": self._kind(), "holds": "trainer", "config": self.config(),
+            "ensemble": self.ensemble.state_dict(),
             "rng": {"data": self.gen.get_state(), "torch": torch.get_rng_state()},
             "state": self.state.to_dict(), "inference": result.network, "chosen": result.chosen,
             "task": self.task,
-        }, path)
+        }, raw={"optimizer": self.opt.state_dict()})
+
+    def _kind(self) -> str | None:
+        kind = self.task.get("kind") if isinstance(self.task, dict) else None
+        return kind if isinstance(kind, str) else None
 
     def init_from(self, path: str | Path, kept: bool = False) -> None:
         """Start from the networks saved in another run's checkpoint (fine-tuning,
@@ -415,7 +402,7 @@ class CollaborativeTrainer:
         instead of the last ones.  The architecture and ``n_networks`` must match."""
         if self.state.step:
             raise ValueError("init_from must be called before training starts")
-        ck = read_checkpoint(path)
+        ck = read_training_state(path, kind=self._kind())
         try:
             self.ensemble.load_state_dict(ck["ensemble"])
             if kept:
@@ -423,27 +410,30 @@ class CollaborativeTrainer:
                 with torch.no_grad():
                     for k, v in TrainState.from_dict(ck["state"]).best_params.items():
                         current[k].copy_(v)
-        except (RuntimeError, KeyError) as exc:
-            raise ValueError(f"checkpoint {str(path)!r} holds no matching ensemble: {exc}") from exc
+        except (RuntimeError, KeyError, TypeError) as exc:
+            raise CheckpointError(f"checkpoint {str(path)!r} holds no matching ensemble: {exc}") from exc
         self.state = TrainState.initial(self.n, self.ensemble.snapshot())
 
     def restore(self, path: str | Path) -> None:
         """Load a checkpoint written by :meth:`save` into this trainer, which must
         have been built with the same model factory and settings; ``fit`` then
         continues exactly where the saved run stopped."""
-        ck = read_checkpoint(path)
-        # older checkpoints: Eq. 1, no exploration noise
-        mine, theirs = self.config(), {"distance": "l1", "explore_sigma": 0.0, "explore_samples": 1,
-                            **ck["config"]}
+        ck = read_training_state(path, kind=self._kind())
+        mine, theirs = self.config(), ck["config"]
         diff = {k: (theirs.get(k), v) for k, v in mine.items() if theirs.get(k) != v}
         if diff:
-            raise ValueError(f"checkpoint {str(path)!r} was made with other settings "
-                             f"(checkpoint, this trainer): {diff}")
+            raise CheckpointError(f"checkpoint {str(path)!r} was made with other settings "
+                                  f"(checkpoint, this trainer): {diff}")
         try:
+            state = TrainState.from_dict(ck["state"])
             self.ensemble.load_state_dict(ck["ensemble"])
-        except RuntimeError as exc:
-            raise ValueError(f"checkpoint {str(path)!r} holds another architecture: {exc}") from exc
-        self.opt.load_state_dict(ck["optimizer"])
-        self.gen.set_state(ck["rng"]["data"])
-        torch.set_rng_state(ck["rng"]["torch"])
-        self.state, self.result = TrainState.from_dict(ck["state"]), None
+        except (RuntimeError, TypeError, KeyError) as exc:
+            raise CheckpointError(f"checkpoint {str(path)!r} holds another architecture: {exc}") from exc
+        try:
+            self.opt.load_state_dict(ck["optimizer"])
+            self.gen.set_state(ck["rng"]["data"])
+            torch.set_rng_state(ck["rng"]["torch"])
+        except (RuntimeError, TypeError, KeyError, ValueError) as exc:
+            raise CheckpointError(f"checkpoint {str(path)!r} holds an optimizer or RNG state that does not "
+                                  f"fit this trainer: {exc}") from exc
+        self.state, self.result = state, None

@@ -30,8 +30,8 @@ from ..core.checkpoint import atomic_write_text
 
 __all__ = ["preset", "prepare_out", "MARKER", "derive_seed", "SEED_STREAMS", "TEST_SEED", "to_jsonable",
            "write_json", "aggregate_seeds", "markdown_table", "plot_curves", "neg_log_error", "RunOptions",
-           "TrainingFields", "training_checks", "require", "output_folder", "Recipe", "Recipes",
-           "recipe_check", "explore_checks", "machine"]
+           "TrainingFields", "training_checks", "seed_check", "SEED_LIMIT", "require", "output_folder",
+           "Recipe", "Recipes", "recipe_check", "explore_checks", "machine"]
 
 
 Recipe = Literal["paper", "recommended"]  # paper: the paper's design; recommended: beyond it (README)
@@ -71,15 +71,52 @@ MARKER = ".cntrain-run"
 """File in every output folder cntrain makes: ``--overwrite`` replaces only folders that hold it."""
 
 
-def prepare_out(out: Path, overwrite: bool, resume: bool) -> bool:
+RESUME_FREE = ("resume", "overwrite", "quiet", "out")
+"""Config fields that may differ between a run and its ``--resume`` (``out``: the same folder,
+perhaps spelt otherwise)."""
+
+
+def _check_resume(out: Path, config: Mapping[str, Any] | None) -> None:
+    """``--resume`` needs a cntrain folder with checkpoints, run with the same settings as ``config``
+    (its ``config.json``; the fields of :data:`RESUME_FREE` may differ)."""
+    if not (out / MARKER).is_file():
+        if out.is_dir() and any(out.iterdir()):
+            raise ValueError(f"output folder {str(out)!r} holds no cntrain run to --resume; check --out")
+        raise ValueError(f"nothing to resume in {str(out)!r}: no cntrain run there — run without --resume")
+    ck = out / "checkpoints"
+    if not ck.is_dir() or not any(ck.iterdir()):
+        raise ValueError(f"nothing to resume in {str(out)!r}: no checkpoints/ — run without --resume "
+                         "(with --overwrite to replace the folder)")
+    saved_file = out / "config.json"
+    if config is None or not saved_file.is_file():
+        return
+    try:
+        saved = json.loads(saved_file.read_text())
+    except (OSError, UnicodeDecodeError, ValueError) as exc:
+        raise ValueError(f"--resume: cannot read {str(saved_file)!r} ({exc}); run with --overwrite") from None
+    new = json.loads(json.dumps(to_jsonable(config)))
+    if not isinstance(saved, dict):
+        saved = {}
+    diff = sorted(k for k in set(saved) | set(new) if k not in RESUME_FREE and saved.get(k) != new.get(k))
+    if diff:
+        flags = ", ".join(f"--{k.replace('_', '-')} (was {saved.get(k)!r}, now {new.get(k)!r})" for k in diff)
+        raise ValueError(f"--resume: {str(out)!r} was run with other settings: {flags}; pass the same "
+                         "flags as that run, or --overwrite to start again")
+
+
+def prepare_out(out: Path, overwrite: bool, resume: bool, config: Mapping[str, Any] | None = None) -> bool:
     """Check (before any work) and make the output folder; True if this call created it.
 
     ``overwrite`` removes an existing folder only if cntrain made it (it holds :data:`MARKER`);
-    any other non-empty folder is refused and nothing in it is touched."""
+    any other non-empty folder is refused and nothing in it is touched.  ``resume`` needs a
+    cntrain folder with ``checkpoints/``, run with the same ``config`` (when given; see
+    :data:`RESUME_FREE`)."""
     if overwrite and resume:
         raise ValueError("pass either --overwrite (start again) or --resume (continue), not both")
     if out.exists() and not out.is_dir():
         raise ValueError(f"output path {str(out)!r} is a file; choose a folder with --out")
+    if resume:
+        _check_resume(out, config)
     if out.exists() and any(out.iterdir()):
         ours = (out / MARKER).is_file()
         if overwrite and not ours:
@@ -114,7 +151,6 @@ SEED_STREAMS: dict[str, tuple[int, int]] = {
     "drum_train": (1000, 1),  # training rhythms
     "drum_val": (2000, 1),  # validation rhythms (index 1: the metric patterns)
     "drum_replay": (5000, 100),  # replayed rhythms of a stage (index: the stage)
-    "drum_replay_metric": (1_000_000, 1000),  # replayed metric patterns of a stage (index: the stage)
 }
 
 
@@ -305,6 +341,18 @@ def training_checks(cfg: TrainingFields) -> list[tuple[bool, str]]:
     ]
 
 
+SEED_LIMIT = 2**32
+"""Seeds of the experiments (``--seed``, evaluation seeds) lie in ``[0, SEED_LIMIT)``, so that every
+derived seed (:func:`derive_seed`) is valid for torch, numpy and gymnasium."""
+
+
+def seed_check(seed: int, count: int = 1, flag: str = "--seed") -> tuple[bool, str]:
+    """``(ok, message)``: the seeds ``seed .. seed + count - 1`` lie in ``[0, SEED_LIMIT)``."""
+    ok = isinstance(seed, int) and not isinstance(seed, bool) and 0 <= seed and seed + count <= SEED_LIMIT
+    span = f" and {flag} + {count - 1}" if count > 1 else ""
+    return ok, f"{flag} must be an integer >= 0{span} below 2**32, got {seed!r}"
+
+
 def require(budget: str, budgets: Mapping[str, Any], checks: Sequence[tuple[bool, str]]) -> None:
     """Raise ``ValueError`` with the message of the first failed check (budget first)."""
     if budget not in budgets:
@@ -316,10 +364,11 @@ def require(budget: str, budgets: Mapping[str, Any], checks: Sequence[tuple[bool
 
 @contextlib.contextmanager
 def output_folder(cfg: RunOptions) -> Iterator[float]:
-    """Prepare ``cfg.out`` (see :func:`prepare_out`), write ``config.json`` and yield the start
-    time; an exception inside removes a folder this call created (a failed run leaves nothing
-    behind), while Ctrl-C (``KeyboardInterrupt``) keeps it with its checkpoints."""
-    created = prepare_out(cfg.out, cfg.overwrite, cfg.resume)
+    """Prepare ``cfg.out`` (see :func:`prepare_out`: a refused ``--resume`` changes nothing there),
+    write ``config.json`` and yield the start time; an exception inside removes a folder this
+    call created (a failed run leaves nothing behind), while Ctrl-C (``KeyboardInterrupt``) keeps
+    it with its checkpoints."""
+    created = prepare_out(cfg.out, cfg.overwrite, cfg.resume, dataclasses.asdict(cfg))
     write_json(cfg.out / "config.json", cfg)
     try:
         yield time.perf_counter()

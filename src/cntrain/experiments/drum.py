@@ -42,6 +42,7 @@ from .common import (
     preset,
     recipe_check,
     require,
+    seed_check,
     training_checks,
     write_json,
 )
@@ -155,6 +156,7 @@ def config_for(budget: str, recipe: str = "paper", **overrides: Any) -> DrumExpe
 def validate(cfg: DrumExperimentConfig) -> None:
     require(cfg.budget, BUDGETS, [
         *training_checks(cfg),
+        seed_check(cfg.seed),
         recipe_check(cfg.recipe, RECIPES),
         (min(cfg.n_train_rhythms, cfg.n_val, cfg.n_test) >= 1,
          "--n-train-rhythms, --n-val and --n-test need at least one rhythm"),
@@ -170,7 +172,10 @@ def validate(cfg: DrumExperimentConfig) -> None:
          "--test-duration-ms must be >= 1000 and a multiple of the 200 ms window"),
     ])
     if cfg.rhythm_file is not None:
-        material.read_rhythm_file(cfg.rhythm_file, DRUM)  # bad files fail before any work
+        rhythm = material.read_rhythm_file(cfg.rhythm_file, DRUM)  # bad files fail before any work
+        if not len(rhythm.onsets_ms):
+            raise ValueError(f"--rhythm-file {str(cfg.rhythm_file)!r} holds no onset times (only blank or "
+                             "comment lines): nothing to play; write one onset time in ms per line")
 
 
 def strict_val_score(rhythms: list[material.Rhythm]) -> Callable[[list[nn.Module]], list[float]]:
@@ -198,7 +203,7 @@ def make_trainer(cfg: DrumExperimentConfig, windows: torch.Tensor) -> Collaborat
                         backend="loop", lr_schedule="cosine", lr_final=cfg.lr_final,
                         schedule_steps=cfg.max_steps, quiet=cfg.quiet, selection=cfg.selection,
                         log_dir=cfg.out / "tb", val_score=strict_val_score(rhythms),
-                        explore_sigma=cfg.explore_sigma)
+                        explore_sigma=cfg.explore_sigma, task={"kind": "drum"})
 
 
 def replay_windows(trainer: CollaborativeTrainer, seed: int, stage: int) -> torch.Tensor:

@@ -34,6 +34,7 @@ from .common import (
     plot_curves,
     preset,
     require,
+    seed_check,
     training_checks,
     write_json,
 )
@@ -94,7 +95,7 @@ def config_for(budget: str, **overrides: Any) -> FKConfig:
 
 def validate(cfg: FKConfig) -> KinematicChain:
     """Check the configuration before any work; returns the chain."""
-    require(cfg.budget, BUDGETS, [*training_checks(cfg),
+    require(cfg.budget, BUDGETS, [*training_checks(cfg), seed_check(cfg.seed),
                                   (cfg.n_val >= 1 and cfg.n_test >= 1, "--n-val and --n-test must be >= 1")])
     return load_chain(cfg.urdf, cfg.ee)
 

@@ -33,6 +33,7 @@ from .common import (
     plot_curves,
     preset,
     require,
+    seed_check,
     training_checks,
     write_json,
 )
@@ -96,6 +97,7 @@ def validate(cfg: GriewankConfig) -> None:
     require(cfg.budget, BUDGETS, [
         *training_checks(cfg),
         (cfg.seeds >= 1, "--seeds must be >= 1"),
+        seed_check(cfg.seed, max(cfg.seeds, 1)),
         (cfg.n_val >= 1 and cfg.n_test >= 1, "--n-val and --n-test must be >= 1"),
         (cfg.input_scale != 0, "--input-scale must be non-zero"),
     ])
@@ -113,7 +115,8 @@ def run_seed(cfg: GriewankConfig, seed: int, out: Path) -> tuple[dict[str, dict[
                                  lr_final=cfg.lr_final)
     ck_dir = out / "checkpoints"
     trainer = t.trainer(n_networks=cfg.n_networks, selection=cfg.selection, quiet=cfg.quiet,
-                        schedule_steps=cfg.max_steps, log_dir=out / "tb" / f"cnt_seed{seed}", **sched)
+                        schedule_steps=cfg.max_steps, log_dir=out / "tb" / f"cnt_seed{seed}",
+                        task={"kind": "griewank"}, **sched)
     cnt_path = ck_dir / f"cnt_seed{seed}.pt"
     if cfg.resume and cnt_path.exists():
         trainer.restore(cnt_path)
@@ -131,7 +134,8 @@ def run_seed(cfg: GriewankConfig, seed: int, out: Path) -> tuple[dict[str, dict[
                                schedule_steps=cfg.max_steps, val_inputs=x_val, eval_every=cfg.eval_every,
                                patience=None, **sched)
         phi_net, phi_hist, phi_wall = phi.network, phi.history.to_dict(), phi.wall_s
-        save_network(phi_path, phi_net, history=phi_hist, wall_s=phi_wall, config=dataclasses.asdict(cfg))
+        save_network(phi_path, phi_net, kind="griewank", history=phi_hist, wall_s=phi_wall,
+                     config=dataclasses.asdict(cfg))
     rows = {"phi": t.evaluate(phi_net)}
     for i, net in enumerate(result.networks):
         rows[f"theta{i + 1}"] = t.evaluate(net)

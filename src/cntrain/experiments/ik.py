@@ -43,6 +43,7 @@ from .common import (
     plot_curves,
     preset,
     require,
+    seed_check,
     training_checks,
     write_json,
 )
@@ -155,6 +156,7 @@ def validate(cfg: IKConfig) -> KinematicChain:
     require(cfg.budget, BUDGETS, [
         (len(cfg.sizes) >= 1 and min(cfg.sizes) >= 1, "--sizes needs widths >= 1"),
         (cfg.depth >= 1, "--depth must be >= 1"),
+        seed_check(cfg.seed),
         *training_checks(shared),
         (cfg.n_val >= 1 and cfg.n_test >= 1, "--n-val and --n-test must be >= 1"),
         (cfg.lr_width is None or cfg.lr_width >= 1, "--lr-width must be >= 1 (or None: no scaling)"),

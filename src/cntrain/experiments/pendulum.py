@@ -45,6 +45,7 @@ from .common import (
     preset,
     recipe_check,
     require,
+    seed_check,
     training_checks,
 )
 from .pendulum_report import write_report
@@ -162,6 +163,8 @@ def validate(cfg: PendulumConfig) -> None:
         (not unknown, f"--methods: unknown {unknown}; choose from {' '.join(METHODS)}"),
         (len(cfg.methods) >= 1, "--methods needs at least one method"),
         (len(cfg.episodes) >= 1 and min(cfg.episodes) >= 1, "--episodes needs counts >= 1"),
+        seed_check(cfg.seed),
+        seed_check(cfg.eval_seed, max(cfg.episodes, default=1), "--eval-seed"),  # episode e: eval_seed + e
         (cfg.horizon >= 1 and 1 <= cfg.apply <= cfg.horizon and 200 % cfg.apply == 0,
          "--apply must be in [1, horizon] and divide the 200-step episode"),
         *training_checks(shared),
@@ -195,7 +198,7 @@ def train_cnt(cfg: PendulumConfig, t: Task, x_val: torch.Tensor) -> FitResult:
         lr=cfg.lr, batch_size=cfg.batch_size, seed=cfg.seed, lr_final=cfg.lr_final,
         lr_schedule=task.chunked_cosine(cfg.lr, cfg.lr_final, cfg.eval_every, cfg.max_steps),
         explore_sigma=cfg.explore_sigma, explore_samples=cfg.explore_samples,
-        val_score=task.episode_val_score(x0, cfg.apply),
+        val_score=task.episode_val_score(x0, cfg.apply), task={"kind": "pendulum"},
     )
     ck = cfg.out / "checkpoints" / "cnt.pt"
     if cfg.resume and ck.is_file():
@@ -203,7 +206,7 @@ def train_cnt(cfg: PendulumConfig, t: Task, x_val: torch.Tensor) -> FitResult:
     res = trainer.fit(t.sample, max_steps=cfg.max_steps, val_inputs=x_val, eval_every=cfg.eval_every,
                       patience=None, checkpoint_path=ck, checkpoint_every=cfg.eval_every * 5)
     if res.stop_reason == "interrupted":
-        raise KeyboardInterrupt(f"training state saved to {ck}; continue with --resume")
+        raise KeyboardInterrupt(f"checkpoint saved to {ck}")
     return res
 
 
@@ -227,8 +230,9 @@ def _train(cfg: PendulumConfig, t: Task) -> dict[str, Any]:
     if "cnt" in cfg.methods:
         res = train_cnt(cfg, t, x_val)
         got["cnt"], got["wall_s"]["cnt"], got["selection"] = res, res.wall_s, _selection_record(res)
-        save_network(cfg.out / "checkpoints" / "policy.pt", res.network, networks=res.networks,
-                     chosen=res.chosen, selection=cfg.selection, config=dataclasses.asdict(cfg))
+        save_network(cfg.out / "checkpoints" / "policy.pt", res.network, kind="pendulum",
+                     networks=res.networks, chosen=res.chosen, selection=cfg.selection,
+                     config=dataclasses.asdict(cfg))
         for i in range(cfg.n_networks):
             got["curves"][f"theta{i + 1}"] = (res.history.samples, [r[i] for r in res.history.val_score])
     if "oracle" in cfg.methods:
@@ -237,7 +241,8 @@ def _train(cfg: PendulumConfig, t: Task) -> dict[str, Any]:
             eval_every=cfg.eval_every, quiet=cfg.quiet, log_dir=_tb(cfg.out, "oracle"), lr=cfg.lr,
             batch_size=cfg.batch_size, seed=cfg.seed, lr_schedule="cosine", lr_final=cfg.lr_final,
         )
-        save_network(cfg.out / "checkpoints" / "oracle.pt", orc.network, history=orc.history.to_dict(),
+        save_network(cfg.out / "checkpoints" / "oracle.pt", orc.network, kind="pendulum",
+                     history=orc.history.to_dict(),
                      config=dataclasses.asdict(cfg))
         got["oracle"], got["wall_s"]["oracle"] = orc.network, orc.wall_s
         got["curves"]["oracle"] = (orc.history.samples, [r[0] for r in orc.history.val_score])

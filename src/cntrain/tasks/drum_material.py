@@ -167,15 +167,26 @@ class RhythmFileError(ValueError):
     """A rhythm file that cannot be used; the message names the file and line."""
 
 
+MAX_ONSET_MS = 600_000.0
+"""Latest onset a rhythm file may hold (10 minutes): a performance is simulated per ms."""
+
+
 def read_rhythm_file(path: str | Path, cfg: DrumConfig | None = None) -> Rhythm:
     """Read a rhythm: one onset time in ms per line (first field; ``#`` starts a comment,
     blank lines are skipped), non-negative and in non-decreasing order.  The duration is
-    the last onset plus one second, rounded up to whole 200 ms windows."""
+    the last onset plus one second, rounded up to whole 200 ms windows; onsets lie in
+    ``[0, MAX_ONSET_MS]``."""
     path = Path(path)
+    if path.is_dir():
+        raise RhythmFileError(f"{path} is a folder; pass a rhythm file (one onset time in ms per line)")
     try:
         lines = path.read_text().splitlines()
     except UnicodeDecodeError:
         raise RhythmFileError(f"{path}: not a text file (expected one onset time in ms per line)") from None
+    except FileNotFoundError:
+        raise
+    except OSError as exc:
+        raise RhythmFileError(f"{path}: cannot be read ({exc.strerror or exc})") from None
     times: list[float] = []
     for no, line in enumerate(lines, 1):
         text = line.split("#", 1)[0].strip()
@@ -188,6 +199,9 @@ def read_rhythm_file(path: str | Path, cfg: DrumConfig | None = None) -> Rhythm:
             raise RhythmFileError(f"{path} line {no}: cannot read {field!r} as an onset time in ms") from None
         if not np.isfinite(t) or t < 0:
             raise RhythmFileError(f"{path} line {no}: onset time {field} ms is negative or not finite")
+        if t > MAX_ONSET_MS:
+            raise RhythmFileError(f"{path} line {no}: onset time {t:g} ms is beyond the longest rhythm "
+                                  f"supported ({MAX_ONSET_MS:g} ms = 10 min); times are in ms")
         if times and t < times[-1]:
             raise RhythmFileError(f"{path} line {no}: onset {t:g} ms comes before the previous onset "
                                   f"{times[-1]:g} ms (onsets must be in time order)")

@@ -86,9 +86,9 @@ def pair_sampler(chain: KinematicChain, restrict: tuple[int, float, float] | Non
 
 class ReachCritic:
     """``critic(x: [B, 3], y: [N, B, D]) -> -||FK(y) - x||: [N, B]`` for joint angles ``y``.  A class
-    rather than a closure so that it pickles into checkpoints (``BestByCritic``, the
-    ensemble's :class:`~cntrain.baselines.ik.ClosestReach`): it pickles the chain as plain
-    data (:meth:`KinematicChain.to_dict`) and rebuilds it on first use."""
+    rather than a closure so that checkpoints can hold it as data (``BestByCritic``, the
+    ensemble's :class:`~cntrain.baselines.ik.ClosestReach`): its spec is the chain as plain
+    data (:meth:`KinematicChain.to_dict`), rebuilt on first use."""
 
     def __init__(self, chain: KinematicChain) -> None:
         self.chain_spec = chain.to_dict()

@@ -192,7 +192,12 @@ class KinematicChain:
         p = Path(path)
         if not p.is_file():
             raise FileNotFoundError(f"URDF file {str(p)!r} does not exist; pass an existing file with --urdf")
-        return cls(p.read_text(), ee, source=repr(str(p)))
+        try:
+            text = p.read_bytes().decode("utf-8")
+        except UnicodeDecodeError as exc:
+            raise ValueError(f"URDF file {str(p)!r} is not a text (UTF-8) file ({exc.reason} at byte "
+                             f"{exc.start}); pass a URDF (XML) file with --urdf") from None
+        return cls(text, ee, source=repr(str(p)))
 
     @property
     def dof(self) -> int:
