@@ -22,6 +22,7 @@ EXTRA_OF: dict[str, tuple[str, str]] = {
     "numba": ("numba", "paper"),
     "matplotlib": ("matplotlib", "paper"),
     "tyro": ("tyro", "paper"),
+    "evotorch": ("evotorch", "peers"),
 }
 
 

@@ -333,6 +333,8 @@ def _parser() -> argparse.ArgumentParser:
     ik_cmd.add_argument("what", choices=["solve"])
     sub.add_parser("convert", help="rewrite an old-format checkpoint you trust: convert OLD NEW --trust",
                    add_help=False)
+    sub.add_parser("compare", help="CNT against evolution strategies, REINFORCE and the gradient oracle on "
+                   "one task, same network, critic and budget: compare TASK --help", add_help=False)
     return parser
 
 
@@ -354,6 +356,10 @@ def main(argv: Sequence[str] | None = None) -> int:
             return _ik(ns.what, rest)
         if ns.command == "convert":
             return _convert(rest)
+        if ns.command == "compare":
+            from .compare import main as compare
+
+            return compare(rest)
         return _bench(ns.what, rest)
     except (ValueError, OSError, MissingExtraError) as exc:  # CheckpointError is a ValueError
         print(f"cntrain: error: {_one_line(exc)}", file=sys.stderr)

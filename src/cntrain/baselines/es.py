@@ -1,0 +1,131 @@
+"""Evolution strategies on a flattened network (EvoTorch): the black-box peers of CNT (issue 29).
+
+The same network factory and critic as CNT: a solution is the network's parameter vector, its
+fitness the critic's mean score over a batch of inputs, the same batch for the whole population
+of a generation and a fresh one per generation.  So a generation costs ``popsize * batch``
+critic evaluations, one scored output row each (docs/compare.md).  The whole population runs
+in one vectorised forward (``torch.func.vmap`` over ``functional_call``) and one critic call
+``y: [popsize, batch, out]``.  Searchers: PGPE with ClipUp (Sehnke et al. 2010; Toklu et al.
+2020), SNES (Schaul et al. 2011), CEM, and CMA-ES (Hansen 2016; separable, i.e. diagonal, above
+``SEPARABLE_ABOVE`` parameters).  Needs ``pip install 'cntrain[peers]'``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any, Literal
+
+import torch
+from torch import Tensor, nn
+from torch.nn.utils import parameters_to_vector, vector_to_parameters
+
+from .._extras import require_extra
+from ..compare_core import CountedCritic, MethodRun, Tracker
+
+__all__ = ["ALGORITHMS", "SEPARABLE_ABOVE", "ESSettings", "PopulationForward", "train_es"]
+
+Algorithm = Literal["pgpe", "snes", "cem", "cmaes"]
+ALGORITHMS: tuple[Algorithm, ...] = ("pgpe", "snes", "cem", "cmaes")
+SEPARABLE_ABOVE = 2000
+"""CMA-ES keeps a diagonal covariance for networks with more parameters than this."""
+
+
+@dataclass(frozen=True)
+class ESSettings:
+    """One setting of an ES method (a point of its tuning grid)."""
+
+    popsize: int = 64
+    """Solutions per generation (PGPE: even, symmetric pairs)."""
+    batch: int = 32
+    """Inputs per fitness evaluation (the same for the whole generation)."""
+    stdev_init: float = 0.02
+    """Initial standard deviation of the search distribution, per parameter."""
+    center_lr: float | None = None
+    """PGPE: ClipUp's step size (max speed = 2x); SNES: centre learning rate (None: its default)."""
+
+
+class PopulationForward:
+    """``(flat [P, n], x [B, in]) -> y [P, B, out]``: ``P`` parameter vectors of ``net`` at once."""
+
+    def __init__(self, net: nn.Module) -> None:
+        self.net = net
+        self.names = [name for name, _ in net.named_parameters()]
+        self.shapes = [p.shape for p in net.parameters()]
+        self.sizes = [p.numel() for p in net.parameters()]
+
+    def __call__(self, flat: Tensor, x: Tensor) -> Tensor:
+        def one(vec: Tensor) -> Tensor:
+            parts = torch.split(vec, self.sizes)
+            params = {n: t.view(s) for n, t, s in zip(self.names, parts, self.shapes, strict=True)}
+            out: Tensor = torch.func.functional_call(self.net, params, (x,))
+            return out
+
+        y: Tensor = torch.func.vmap(one)(flat)
+        return y
+
+
+def _searcher(algorithm: Algorithm, problem: Any, s: ESSettings, center: Tensor) -> Any:
+    algorithms = require_extra("evotorch.algorithms", "peers", f"the {algorithm} baseline")
+    if algorithm == "pgpe":
+        lr = 0.01 if s.center_lr is None else s.center_lr
+        return algorithms.PGPE(problem, popsize=s.popsize, center_learning_rate=lr, stdev_learning_rate=0.1,
+                               stdev_init=s.stdev_init, optimizer="clipup",
+                               optimizer_config={"max_speed": 2 * lr}, center_init=center)
+    if algorithm == "snes":
+        return algorithms.SNES(problem, popsize=s.popsize, stdev_init=s.stdev_init, center_init=center,
+                               center_learning_rate=s.center_lr)
+    if algorithm == "cem":
+        return algorithms.CEM(problem, popsize=s.popsize, parenthood_ratio=0.25, stdev_init=s.stdev_init,
+                              center_init=center, stdev_max_change=0.2)  # no collapse in a few generations
+    if algorithm == "cmaes":
+        return algorithms.CMAES(problem, popsize=s.popsize, stdev_init=s.stdev_init, center_init=center,
+                                separable=center.numel() > SEPARABLE_ABOVE)
+    raise ValueError(f"unknown ES algorithm {algorithm!r}; choose one of {ALGORITHMS}")
+
+
+def train_es(
+    algorithm: Algorithm, make_network: Callable[[], nn.Module],
+    sample: Callable[[int, torch.Generator], Tensor],
+    critic: Callable[[Tensor, Tensor], Tensor], *, budget: int, settings: ESSettings, seed: int,
+    score: Callable[[nn.Module], float], points: int = 20,
+) -> MethodRun:
+    """Search ``make_network()``'s parameters with ``algorithm`` for ``budget // (popsize * batch)``
+    generations, starting at a fresh network (seeded by ``seed``); ``score(net)``: validation error.
+
+    Returns the best-validated centre of the search distribution (measured about ``points`` times)."""
+    evotorch = require_extra("evotorch", "peers", f"the {algorithm} baseline")
+    s = settings
+    if s.popsize < 2 or s.batch < 1 or not s.stdev_init > 0:
+        raise ValueError(f"ES settings need popsize >= 2, batch >= 1, stdev_init > 0: {s}")
+    with torch.random.fork_rng(devices=[]):
+        torch.manual_seed(seed)
+        net = make_network()
+    for p in net.parameters():
+        p.requires_grad_(False)
+    center = parameters_to_vector(net.parameters()).detach().clone()
+    forward, counted = PopulationForward(net), CountedCritic(critic)
+    gen = torch.Generator().manual_seed(seed)
+
+    def fitness(solutions: Tensor) -> Tensor:  # [P, n] -> [P]
+        x = sample(s.batch, gen)
+        with torch.no_grad():
+            return counted(x, forward(solutions.to(center.dtype), x)).mean(dim=1)
+
+    per_gen = s.popsize * s.batch
+    generations = budget // per_gen
+    tracker = Tracker(score, budget, points)
+    with torch.random.fork_rng(devices=[]):
+        torch.manual_seed(seed)  # EvoTorch samples from torch's global generator
+        problem = evotorch.Problem("max", fitness, solution_length=center.numel(), initial_bounds=(-1.0, 1.0),
+                                   vectorized=True, dtype=center.dtype, seed=seed)
+        searcher = _searcher(algorithm, problem, s, center)
+        tracker.measure(0, net)
+        for _ in range(generations):
+            searcher.step()
+            if tracker.due(counted.evals):
+                vector_to_parameters(torch.as_tensor(searcher.status["center"]).clone(), net.parameters())
+                tracker.measure(counted.evals, net)
+    vector_to_parameters(torch.as_tensor(searcher.status["center"]).clone(), net.parameters())
+    info = {"generations": float(generations), "params": float(center.numel())}
+    return tracker.finish(counted.evals, net, info)

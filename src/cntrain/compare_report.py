@@ -1,0 +1,124 @@
+"""Results of ``cntrain compare``: rows over seeds, CNT's evaluations to reach the best peer,
+``results.json``, ``table.md`` and the two plots (docs/compare.md, "Output")."""
+
+from __future__ import annotations
+
+import math
+import statistics
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+from .compare_core import MethodRun
+
+__all__ = ["aggregate", "evals_to_reach", "plot", "results", "table"]
+
+Curve = list[tuple[int, float, float]]
+
+
+def _mean_curve(curves: Sequence[Curve]) -> list[tuple[float, float, float, float, float]]:
+    """Pointwise over seeds (the measurement points are the same for every seed of a method):
+    ``(evals, mean wall_s, mean, min, max)``."""
+    n = min(len(c) for c in curves)
+    out = []
+    for i in range(n):
+        vals = [c[i][2] for c in curves]
+        out.append((statistics.fmean(c[i][0] for c in curves), statistics.fmean(c[i][1] for c in curves),
+                    statistics.fmean(vals), min(vals), max(vals)))
+    return out
+
+
+def aggregate(runs: Sequence[MethodRun], finals: Sequence[float], settings: Any) -> dict[str, Any]:
+    """One method's row over its seeds: ``final`` (test error mean/std over seeds), ``evals``,
+    ``wall_s`` (means), ``curve`` ``[[evals, validation error]]`` (mean over seeds), the band and
+    the best validation error (the reported network's)."""
+    curve = _mean_curve([r.curve for r in runs])
+    return {
+        "final": {"mean": statistics.fmean(finals),
+                  "std": statistics.stdev(finals) if len(finals) > 1 else 0.0},
+        "per_seed": list(finals),
+        "evals": int(statistics.fmean(r.evals for r in runs)),
+        "wall_s": statistics.fmean(r.wall_s for r in runs),
+        "curve": [[c[0], c[2]] for c in curve],
+        "curve_wall": [[c[1], c[2]] for c in curve],
+        "band": [[c[0], c[3], c[4]] for c in curve],
+        "best_val": statistics.fmean(min(p[2] for p in r.curve) for r in runs),
+        "settings": settings,
+        "info": {k: statistics.fmean(r.info[k] for r in runs) for k in runs[0].info},
+    }
+
+
+def evals_to_reach(curve: Sequence[Sequence[float]], target: float) -> int | None:
+    """First evaluation count at which a (lower-is-better) curve reaches ``target``; None if never."""
+    for evals, value in curve:
+        if value <= target:
+            return int(evals)
+    return None
+
+
+def results(task: str, budget: str, budget_evals: int, metric: str, rows: Mapping[str, dict[str, Any]],
+            peers: Sequence[str], **extra: Any) -> dict[str, Any]:
+    """The results.json object: rows plus ``best_peer`` (lowest test mean among ``peers``) and
+    ``cnt_evals_to_best_peer`` (where CNT's mean validation curve first reaches that peer's best
+    validation error; null if never, or without a cnt or peer row) and their ratio."""
+    ran = [p for p in peers if p in rows]
+    best = min(ran, key=lambda p: rows[p]["final"]["mean"]) if ran else None
+    to_best = ratio = None
+    if best is not None and "cnt" in rows:
+        to_best = evals_to_reach(rows["cnt"]["curve"], rows[best]["best_val"])
+        ratio = None if to_best is None else to_best / max(1, rows[best]["evals"])
+    return {"task": task, "budget": budget, "budget_evals": budget_evals, "metric": metric,
+            "higher_is_better": False, "rows": dict(rows), "best_peer": best,
+            "cnt_evals_to_best_peer": to_best, "cnt_evals_ratio_to_best_peer": ratio, **extra}
+
+
+def _fmt(x: float) -> str:
+    return f"{x:.4g}" if math.isfinite(x) else "—"
+
+
+def table(res: Mapping[str, Any], command: str) -> str:
+    """table.md: one line per method (test error over seeds, evaluations, wall seconds)."""
+    rows = res["rows"]
+    seeds = len(next(iter(rows.values()))["per_seed"]) if rows else 0
+    head = f"# compare {res['task']} ({res['budget']} budget: {res['budget_evals']:,} critic evaluations)"
+    lines = [head, "",
+             f"Metric: {res['metric']} on the test set, lower is better; mean ± std over {seeds} seeds.", "",
+             "| method | test error | std | evaluations | wall s | best validation |",
+             "|---|---|---|---|---|---|"]
+    for name, r in rows.items():
+        lines.append(f"| {name} | {_fmt(r['final']['mean'])} | {_fmt(r['final']['std'])} | {r['evals']:,} | "
+                     f"{r['wall_s']:.1f} | {_fmt(r['best_val'])} |")
+    lines += ["", f"- best peer: {res['best_peer']}"]
+    to = res["cnt_evals_to_best_peer"]
+    if res["best_peer"] is not None and "cnt" in rows:
+        lines.append("- CNT reached the best peer's validation error after "
+                     + ("never (within the budget)" if to is None else
+                        f"{to:,} evaluations ({res['cnt_evals_ratio_to_best_peer']:.3g} of the peer's)"))
+    lines += [f"- command: `{command}`", ""]
+    return "\n".join(lines)
+
+
+def plot(path: Path, rows: Mapping[str, dict[str, Any]], x: str, title: str, ylabel: str) -> None:
+    """Validation error against ``x`` ("evals" or "wall"), log y, one line per method and a
+    min..max band over seeds."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(7.5, 4.5), dpi=120)
+    for name, r in rows.items():
+        xs = [p[0] for p in (r["curve"] if x == "evals" else r["curve_wall"])]
+        ys = [p[1] for p in r["curve"]]
+        (line,) = ax.plot(xs, ys, label=name, lw=1.4)
+        ax.fill_between(xs, [b[1] for b in r["band"]], [b[2] for b in r["band"]], color=line.get_color(),
+                        alpha=0.2, lw=0)
+    ax.set_yscale("log")
+    ax.set_xlabel("critic evaluations" if x == "evals" else "wall seconds (training, validation included)")
+    ax.set_ylabel(ylabel)
+    ax.set_title(title)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)

@@ -1,0 +1,131 @@
+"""The tasks of ``cntrain compare``: each one's :class:`~cntrain.tasks.base.Task`, CNT recipe,
+budget in steps, error metric and whether its critic is differentiable (the oracle).
+
+Every critic here is minus an error, so the validation error of a network is
+``scale * -mean critic`` (:func:`cntrain.compare_core.val_error`) and the test error is the
+task's own ``evaluate(net)["mean"]`` in the same unit.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import torch
+from torch import Tensor, nn
+
+from .nets import mlp
+from .tasks.base import Task
+
+__all__ = ["ARM_LINKS", "TASKS", "CompareTask", "arm_task", "build"]
+
+ARM_LINKS = (1.0, 0.7)
+"""Link lengths of the README's own-task example (examples/planar_arm.py)."""
+
+
+@dataclass(frozen=True)
+class CompareTask:
+    """A task as ``cntrain compare`` runs it."""
+
+    task: Task
+    metric: str
+    """What the error is (table header)."""
+    recipe: dict[str, Any]
+    """CNT's trainer settings: lr, batch_size, lr_schedule, lr_final."""
+    steps: dict[str, int]
+    """CNT (N = 3) steps per budget; the budget in evaluations is ``3 * batch_size * steps``."""
+    differentiable: bool
+    """Whether the critic can be differentiated (the oracle row)."""
+    scale: float = 1.0
+    """Validation error = ``scale * -mean critic`` (metres -> cm for ik)."""
+    notes: list[str] = field(default_factory=list)
+
+    def budget(self, name: str) -> int:
+        """Critic evaluations of budget ``name``."""
+        return 3 * int(self.recipe["batch_size"]) * self.steps[name]
+
+    def test_error(self, net: nn.Module) -> float:
+        """The task's test metric of one network (its own test set)."""
+        assert self.task.evaluate is not None
+        return float(self.task.evaluate(net)["mean"])
+
+
+def _arm_fk(q: Tensor) -> Tensor:
+    """Hand position ``[..., 2]`` of the 2-link planar arm at joint angles ``q: [..., 2]``."""
+    a, b = q[..., 0], q[..., 0] + q[..., 1]
+    l1, l2 = ARM_LINKS
+    hand: Tensor = torch.stack([l1 * torch.cos(a) + l2 * torch.cos(b),
+                                l1 * torch.sin(a) + l2 * torch.sin(b)], dim=-1)
+    return hand
+
+
+def _arm_sample(batch_size: int, generator: torch.Generator) -> Tensor:
+    return _arm_fk(torch.rand(batch_size, 2, generator=generator) * torch.pi)
+
+
+def _arm_critic(x: Tensor, y: Tensor) -> Tensor:
+    scores: Tensor = -(_arm_fk(y) - x).norm(dim=-1)
+    return scores
+
+
+def arm_task(n_test: int = 10_000, test_seed: int = 2019) -> Task:
+    """The README's own-task example (examples/planar_arm.py): reach targets ``[B, 2]`` of a 2-link
+    planar arm (links 1 and 0.7) with ``mlp(2, [64, 64], 2)``; critic minus the reach error;
+    ``evaluate``: mean/std reach error over ``n_test`` test targets."""
+    x_test = _arm_sample(n_test, torch.Generator().manual_seed(test_seed))
+
+    def evaluate(net: nn.Module) -> dict[str, float]:
+        with torch.no_grad():
+            err = (_arm_fk(net(x_test)) - x_test).norm(dim=-1)
+        return {"mean": float(err.mean()), "std": float(err.std())}
+
+    return Task("arm", sample=_arm_sample, critic=_arm_critic, make_network=lambda: mlp(2, [64, 64], 2),
+                evaluate=evaluate)
+
+
+def _arm() -> CompareTask:
+    return CompareTask(arm_task(), "mean reach error (arm length 1.7)",
+                       {"lr": 1e-3, "batch_size": 256, "lr_schedule": "constant", "lr_final": 0.0},
+                       {"quick": 3000, "paper": 10_000}, differentiable=True)
+
+
+def _griewank() -> CompareTask:
+    from .tasks import griewank
+
+    return CompareTask(griewank.task(), "mean absolute error",
+                       {"lr": 1e-3, "batch_size": 256, "lr_schedule": "constant", "lr_final": 0.0},
+                       {"quick": 4000, "paper": 200_000}, differentiable=True)
+
+
+def _chain() -> Any:
+    from .tasks.kinematics import load_chain
+
+    return load_chain(None, None)
+
+
+def _ik() -> CompareTask:
+    from .tasks.ik import ik_task
+
+    return CompareTask(ik_task(_chain()), "mean reach error (cm)",
+                       {"lr": 1e-3, "batch_size": 256, "lr_schedule": "cosine", "lr_final": 5e-5},
+                       {"quick": 3000, "paper": 200_000}, differentiable=True, scale=100.0)
+
+
+def _fk() -> CompareTask:
+    from .tasks.ik import fk_task
+
+    return CompareTask(fk_task(_chain()), "mean distance (cm)",
+                       {"lr": 1e-3, "batch_size": 256, "lr_schedule": "constant", "lr_final": 0.0},
+                       {"quick": 3000, "paper": 200_000}, differentiable=True, scale=100.0)
+
+
+TASKS: dict[str, Callable[[], CompareTask]] = {"arm": _arm, "griewank": _griewank, "ik": _ik, "fk": _fk}
+"""Task name -> builder (pendulum and drum: not yet, see docs/compare.md)."""
+
+
+def build(name: str) -> CompareTask:
+    """The compare task ``name`` (``ValueError`` for an unknown one)."""
+    if name not in TASKS:
+        raise ValueError(f"unknown task {name!r}; choose one of {', '.join(TASKS)}")
+    return TASKS[name]()
