@@ -24,14 +24,18 @@ import statistics
 import time
 from collections.abc import Iterator, Mapping, Sequence
 from pathlib import Path
-from typing import Any, Literal, Protocol
+from typing import TYPE_CHECKING, Any, Literal, Protocol
 
 from ..core.checkpoint import atomic_write_text
+
+if TYPE_CHECKING:
+    from ..core.state import FitResult
+    from ..core.trainer import CollaborativeTrainer
 
 __all__ = ["preset", "prepare_out", "MARKER", "derive_seed", "SEED_STREAMS", "TEST_SEED", "to_jsonable",
            "write_json", "aggregate_seeds", "markdown_table", "plot_curves", "neg_log_error", "RunOptions",
            "TrainingFields", "training_checks", "seed_check", "SEED_LIMIT", "require", "output_folder",
-           "Recipe", "Recipes", "recipe_check", "explore_checks", "machine"]
+           "Recipe", "Recipes", "recipe_check", "explore_checks", "machine", "fit_resumable"]
 
 
 Recipe = Literal["paper", "recommended"]  # paper: the paper's design; recommended: beyond it (README)
@@ -316,16 +320,25 @@ class RunOptions:
 
 
 class TrainingFields(Protocol):
-    """Config fields that every CNT experiment has (checked by :func:`training_checks`)."""
+    """Config fields that every CNT experiment has (checked by :func:`training_checks`); read-only,
+    so a config may also provide one as a property (IK: no plateau stop, widths from ``sizes``)."""
 
-    n_networks: int
-    batch_size: int
-    lr: float
-    lr_final: float
-    max_steps: int
-    eval_every: int
-    patience: int | None
-    hidden: tuple[int, ...]
+    @property
+    def n_networks(self) -> int: ...
+    @property
+    def batch_size(self) -> int: ...
+    @property
+    def lr(self) -> float: ...
+    @property
+    def lr_final(self) -> float: ...
+    @property
+    def max_steps(self) -> int: ...
+    @property
+    def eval_every(self) -> int: ...
+    @property
+    def patience(self) -> int | None: ...
+    @property
+    def hidden(self) -> tuple[int, ...]: ...
 
 
 def training_checks(cfg: TrainingFields) -> list[tuple[bool, str]]:
@@ -376,3 +389,16 @@ def output_folder(cfg: RunOptions) -> Iterator[float]:
         if created:
             shutil.rmtree(cfg.out, ignore_errors=True)
         raise
+
+
+def fit_resumable(trainer: CollaborativeTrainer, inputs: Any, path: Path, resume: bool,
+                  checkpoint_every: int, **fit: Any) -> FitResult:
+    """``trainer.fit(inputs, **fit)`` checkpointed to ``path``; with ``resume`` a fresh trainer first
+    restores ``path`` if it exists.  Ctrl-C (``stop_reason="interrupted"``) raises
+    ``KeyboardInterrupt("checkpoint saved to PATH")``, which the CLI turns into the rerun advice."""
+    if resume and trainer.step == 0 and path.exists():
+        trainer.restore(path)
+    result = trainer.fit(inputs, checkpoint_path=path, checkpoint_every=checkpoint_every, **fit)
+    if result.stop_reason == "interrupted":
+        raise KeyboardInterrupt(f"checkpoint saved to {path}")
+    return result

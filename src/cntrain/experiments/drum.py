@@ -36,6 +36,7 @@ from .common import (
     Recipes,
     RunOptions,
     derive_seed,
+    fit_resumable,
     machine,
     output_folder,
     plot_curves,
@@ -226,17 +227,13 @@ def _run(cfg: DrumExperimentConfig, t0: float) -> dict[str, Any]:
     pool = material.training_windows(cfg.n_train_rhythms, DRUM, seed=derive_seed(cfg.seed, "drum_train"))
     trainer = make_trainer(cfg, pool)
     ck = cfg.out / "checkpoints" / "cnt.pt"
-    if cfg.resume and ck.exists():
-        trainer.restore(ck)
     stages = cfg.replay_rounds + 1
     for stage in range(stages):  # training in stages, the networks' own windows joining between them
         last = stage == stages - 1
         steps = cfg.max_steps if last else cfg.max_steps * (stage + 1) // stages
-        result = trainer.fit(pool, max_steps=max(1, steps), val_inputs=pool[:1],  # val_score scores
-                             eval_every=cfg.eval_every, patience=cfg.patience, checkpoint_path=ck,
-                             checkpoint_every=cfg.eval_every * 4)
-        if result.stop_reason == "interrupted":
-            raise KeyboardInterrupt(f"checkpoint saved to {ck}")
+        result = fit_resumable(trainer, pool, ck, cfg.resume, cfg.eval_every * 4, max_steps=max(1, steps),
+                               val_inputs=pool[:1],  # val_score scores
+                               eval_every=cfg.eval_every, patience=cfg.patience)
         if last or result.stop_reason == "patience":
             break
         pool = torch.cat([pool, replay_windows(trainer, cfg.seed, stage)])

@@ -27,6 +27,7 @@ from .common import (
     TEST_SEED,
     RunOptions,
     derive_seed,
+    fit_resumable,
     machine,
     markdown_table,
     neg_log_error,
@@ -116,13 +117,9 @@ def run(cfg: FKConfig) -> dict[str, Any]:
         trainer = t.trainer(n_networks=cfg.n_networks, selection=cfg.selection, quiet=cfg.quiet,
                             schedule_steps=cfg.max_steps, log_dir=cfg.out / "tb" / "cnt",
                             task={"kind": "fk", "chain": chain.to_dict()}, **sched)
-        if cfg.resume and cnt_path.exists():
-            trainer.restore(cnt_path)
-        res = trainer.fit(t.sample, max_steps=cfg.max_steps, val_inputs=q_val, eval_every=cfg.eval_every,
-                          patience=cfg.patience, checkpoint_path=cnt_path,
-                          checkpoint_every=cfg.eval_every * 5)
-        if res.stop_reason == "interrupted":
-            raise KeyboardInterrupt(f"checkpoint saved to {cnt_path}")
+        res = fit_resumable(trainer, t.sample, cnt_path, cfg.resume, cfg.eval_every * 5,
+                            max_steps=cfg.max_steps, val_inputs=q_val, eval_every=cfg.eval_every,
+                            patience=cfg.patience)
         if cfg.resume and phi_path.exists():
             saved = read_checkpoint(phi_path)
             phi_net, phi_hist, phi_wall = saved["inference"], saved["history"], saved["wall_s"]

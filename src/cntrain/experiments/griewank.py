@@ -26,6 +26,7 @@ from .common import (
     RunOptions,
     aggregate_seeds,
     derive_seed,
+    fit_resumable,
     machine,
     markdown_table,
     neg_log_error,
@@ -118,12 +119,9 @@ def run_seed(cfg: GriewankConfig, seed: int, out: Path) -> tuple[dict[str, dict[
                         schedule_steps=cfg.max_steps, log_dir=out / "tb" / f"cnt_seed{seed}",
                         task={"kind": "griewank"}, **sched)
     cnt_path = ck_dir / f"cnt_seed{seed}.pt"
-    if cfg.resume and cnt_path.exists():
-        trainer.restore(cnt_path)
-    result = trainer.fit(t.sample, max_steps=cfg.max_steps, val_inputs=x_val, eval_every=cfg.eval_every,
-                         patience=cfg.patience, checkpoint_path=cnt_path, checkpoint_every=cfg.eval_every * 5)
-    if result.stop_reason == "interrupted":
-        raise KeyboardInterrupt(f"checkpoint saved to {cnt_path}")
+    result = fit_resumable(trainer, t.sample, cnt_path, cfg.resume, cfg.eval_every * 5,
+                           max_steps=cfg.max_steps, val_inputs=x_val, eval_every=cfg.eval_every,
+                           patience=cfg.patience)
     phi_path = ck_dir / f"phi_seed{seed}.pt"
     if cfg.resume and phi_path.exists():
         saved = read_checkpoint(phi_path)

@@ -36,6 +36,7 @@ from .common import (
     TEST_SEED,
     RunOptions,
     derive_seed,
+    fit_resumable,
     machine,
     markdown_table,
     neg_log_error,
@@ -112,6 +113,16 @@ class IKConfig(RunOptions):
     n_paper_test: int = 100
     """Size of the paper's test set (Table 3: 100 targets)."""
 
+    @property
+    def patience(self) -> None:
+        """IK trains to ``max_steps`` (no plateau stop), for :func:`training_checks`."""
+        return None
+
+    @property
+    def hidden(self) -> tuple[int, ...]:
+        """The narrowest run's hidden widths, for :func:`training_checks`."""
+        return (min(self.sizes, default=1),) * max(self.depth, 1)
+
 
 BUDGETS: dict[str, dict[str, Any]] = {
     "paper": {},
@@ -134,30 +145,13 @@ def lr_at(cfg: IKConfig, width: int) -> float:
     return cfg.lr if cfg.lr_width is None or width <= cfg.lr_width else cfg.lr * (cfg.lr_width / width)
 
 
-@dataclass
-class _Training:
-    """The shared training fields (:func:`training_checks`) as IK has them: no plateau stop, one
-    hidden width per run."""
-
-    n_networks: int
-    batch_size: int
-    lr: float
-    lr_final: float
-    max_steps: int
-    eval_every: int
-    patience: int | None
-    hidden: tuple[int, ...]
-
-
 def validate(cfg: IKConfig) -> KinematicChain:
     """Check the configuration before any work; returns the chain."""
-    shared = _Training(cfg.n_networks, cfg.batch_size, cfg.lr, cfg.lr_final, cfg.max_steps, cfg.eval_every,
-                       None, (min(cfg.sizes, default=1),) * max(cfg.depth, 1))
     require(cfg.budget, BUDGETS, [
         (len(cfg.sizes) >= 1 and min(cfg.sizes) >= 1, "--sizes needs widths >= 1"),
         (cfg.depth >= 1, "--depth must be >= 1"),
         seed_check(cfg.seed),
-        *training_checks(shared),
+        *training_checks(cfg),
         (cfg.n_val >= 1 and cfg.n_test >= 1, "--n-val and --n-test must be >= 1"),
         (cfg.lr_width is None or cfg.lr_width >= 1, "--lr-width must be >= 1 (or None: no scaling)"),
         (cfg.baseline_steps is None or cfg.baseline_steps >= 1, "--baseline-steps must be >= 1"),
@@ -209,12 +203,9 @@ def run_size(cfg: IKConfig, chain: KinematicChain, width: int, x_val: torch.Tens
         trainer = t.trainer(n_networks=cfg.n_networks, seed=cfg.seed, selection=cfg.selection,
                             quiet=cfg.quiet, log_dir=out / "tb" / f"cnt@{width}",
                             task={"kind": "ik", "chain": chain.to_dict()}, **sched)
-        if cfg.resume and cnt_path.exists():
-            trainer.restore(cnt_path)
-        res = trainer.fit(t.sample, max_steps=cfg.max_steps, val_inputs=x_val, eval_every=cfg.eval_every,
-                          patience=None, checkpoint_path=cnt_path, checkpoint_every=cfg.eval_every * 5)
-        if res.stop_reason == "interrupted":
-            raise KeyboardInterrupt(f"checkpoint saved to {cnt_path}")
+        res = fit_resumable(trainer, t.sample, cnt_path, cfg.resume, cfg.eval_every * 5,
+                            max_steps=cfg.max_steps, val_inputs=x_val, eval_every=cfg.eval_every,
+                            patience=None)
         for i, net in enumerate(res.networks):
             rows[f"theta{i + 1}@{width}"] = t.evaluate(net)
             info["curves"][f"theta{i + 1}"] = (res.history.samples, neg_log_error(res.history.val_score, i))

@@ -41,6 +41,7 @@ from .common import (
     TrainingFields,
     derive_seed,
     explore_checks,
+    fit_resumable,
     output_folder,
     preset,
     recipe_check,
@@ -201,13 +202,8 @@ def train_cnt(cfg: PendulumConfig, t: Task, x_val: torch.Tensor) -> FitResult:
         val_score=task.episode_val_score(x0, cfg.apply), task={"kind": "pendulum"},
     )
     ck = cfg.out / "checkpoints" / "cnt.pt"
-    if cfg.resume and ck.is_file():
-        trainer.restore(ck)
-    res = trainer.fit(t.sample, max_steps=cfg.max_steps, val_inputs=x_val, eval_every=cfg.eval_every,
-                      patience=None, checkpoint_path=ck, checkpoint_every=cfg.eval_every * 5)
-    if res.stop_reason == "interrupted":
-        raise KeyboardInterrupt(f"checkpoint saved to {ck}")
-    return res
+    return fit_resumable(trainer, t.sample, ck, cfg.resume, cfg.eval_every * 5, max_steps=cfg.max_steps,
+                         val_inputs=x_val, eval_every=cfg.eval_every, patience=None)
 
 
 def _selection_record(res: FitResult) -> dict[str, Any]:
