@@ -22,6 +22,7 @@ from typing import Any, NoReturn
 import torch
 
 from ._extras import require_extra
+from .core.checkpoint import atomic_write_text
 
 __all__ = ["TUNE_SEED", "main", "parse", "run"]
 
@@ -126,7 +127,7 @@ def run(args: argparse.Namespace, command: str) -> dict[str, Any]:
                   tuning=tuning or "saved defaults (compare_methods.DEFAULTS)", machine=machine(),
                   command=command)
     write_json(args.out / "results.json", res)
-    (args.out / "table.md").write_text(table(res, command))
+    atomic_write_text(args.out / "table.md", table(res, command))
     title = f"{ct.task.name}: {budget:,} critic evaluations, {args.seeds} seeds"
     plot(args.out / "curves_evals.png", rows, "evals", title, f"validation {ct.metric}")
     plot(args.out / "curves_wall.png", rows, "wall", title, f"validation {ct.metric}")

@@ -168,20 +168,24 @@ class StepChecks:
 
     def sampled(self, x: Any, sampler: Callable[..., Any], batch_size: int) -> None:
         """What ``sampler(batch_size, generator)`` returned must be a ``[B, in]`` batch."""
-        name = str(getattr(sampler, "__name__", "") or critic_name(sampler))
+
+        def name() -> str:  # only built for a message, not on every step
+            return str(getattr(sampler, "__name__", "") or critic_name(sampler))
+
         if not isinstance(x, Tensor) or x.dim() < 2 or x.shape[0] != batch_size:
             got = tuple(x.shape) if isinstance(x, Tensor) else type(x).__name__
             raise ValueError(
                 f"sampler must return a tensor [batch_size={batch_size}, in_features], got {got}"
             )
         if not x.is_floating_point():
-            raise ValueError(f"sampler {name!r} returned non-float inputs ({x.dtype})")
-        self.dtype_of(x, f"sampler {name!r}")
+            raise ValueError(f"sampler {name()!r} returned non-float inputs ({x.dtype})")
+        if x.dtype != self.dtype:
+            self.dtype_of(x, f"sampler {name()!r}")
         bad = ~torch.isfinite(x).all()
         if x.device.type != "cpu":
             self._bad_inputs = bad if self._bad_inputs is None else self._bad_inputs | bad
         elif bool(bad):
-            raise ValueError(f"sampler {name!r} returned non-finite inputs")
+            raise ValueError(f"sampler {name()!r} returned non-finite inputs")
 
     def scores(self, x: Tensor, y: Tensor) -> tuple[Tensor, int]:
         """``(scores [N, B], non-finite count checked now)`` of the critic on ``y: [N, B, ...]``."""
