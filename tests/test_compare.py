@@ -18,6 +18,7 @@ from cntrain.compare_report import evals_to_reach, results
     (["arm", "--seeds", "0"], "--seeds must be >= 1"),
     (["arm", "--budget", "huge"], "--budget must be quick or paper"),
     (["arm", "--seeds", "two"], "invalid int value"),
+    (["arm", "--methods", "cnt,td3"], "need an environment"),
 ])
 def test_bad_arguments_exit_2_with_one_line(argv: list[str], message: str, capsys: pytest.CaptureFixture[str],
                                             tmp_path: Path) -> None:
@@ -90,3 +91,54 @@ def test_a_missing_extra_names_cntrain_peers(tmp_path: Path, monkeypatch: pytest
     with pytest.raises(MissingExtraError, match=r"cntrain\[peers\]"):
         main(["arm", "--methods", "cnt,snes", "--out", str(tmp_path / "out"), "--quiet"])
     assert not (tmp_path / "out").exists()
+
+
+def test_scores_are_reported_as_scores_and_ranked_by_them() -> None:
+    def row(final: float, best_val: float, curve: list[list[float]]) -> dict[str, object]:
+        return {"final": {"mean": final, "std": 2.0}, "per_seed": [final], "best_val": best_val,
+                "evals": 100, "curve": curve, "curve_wall": [[0.0, v] for _, v in curve],
+                "band": [[e, v, v + 1] for e, v in curve]}
+
+    # errors are minus returns: snes (-150) beats pgpe (-300); CNT reaches 150 at 40 evaluations
+    rows = {"cnt": row(140.0, 140.0, [[0, 900.0], [40, 150.0], [100, 140.0]]),
+            "snes": row(150.0, 150.0, [[0, 900.0], [100, 150.0]]),
+            "pgpe": row(300.0, 300.0, [[0, 900.0], [100, 300.0]])}
+    res = results("pendulum", "quick", 100, "return", rows, ("pgpe", "snes"), higher_is_better=True)
+    assert res["higher_is_better"] is True and res["best_peer"] == "snes"
+    assert res["cnt_evals_to_best_peer"] == 40
+    cnt = res["rows"]["cnt"]
+    assert cnt["final"] == {"mean": -140.0, "std": 2.0} and cnt["per_seed"] == [-140.0]
+    assert cnt["curve"][-1] == [100, -140.0] and cnt["best_val"] == -140.0
+    assert cnt["band"][0] == [0, -901.0, -900.0]  # min <= max after the flip
+    assert rows["cnt"]["final"]["mean"] == 140.0  # the input rows are not changed
+
+
+def test_pendulum_compare_reports_returns_and_the_combination(tmp_path: Path) -> None:
+    pytest.importorskip("evotorch")
+    out = tmp_path / "pend"
+    budget = 3 * 256 * 16
+    code = main(["pendulum", "--methods", "cnt,snes,cnt_snes", "--seeds", "1", "--budget-evals", str(budget),
+                 "--points", "4", "--n-val", "40", "--out", str(out), "--quiet"])
+    assert code == 0
+    res = json.loads((out / "results.json").read_text())
+    assert res["higher_is_better"] is True and res["best_peer"] == "snes"
+    for name, row in res["rows"].items():
+        assert -2000 < row["final"]["mean"] < 0, name  # a 200-step episode return
+        assert all(v < 0 for _, v in row["curve"]), name
+    combo = res["rows"]["cnt_snes"]
+    evals = [p[0] for p in combo["curve"]]
+    assert evals == sorted(evals) and 0 < combo["evals"] <= budget
+    assert combo["info"]["cnt_evals"] == budget // 2  # CNT's half: 8 steps of 3 x 256
+    assert "higher is better" in (out / "table.md").read_text()
+
+
+@pytest.mark.slow
+def test_drum_compare_runs_end_to_end(tmp_path: Path) -> None:
+    pytest.importorskip("evotorch")
+    out = tmp_path / "drum"
+    assert main(["drum", "--methods", "cnt,snes,oracle", "--seeds", "1", "--budget-evals", str(3 * 128 * 4),
+                 "--points", "2", "--n-val", "64", "--out", str(out), "--quiet"]) == 0
+    res = json.loads((out / "results.json").read_text())
+    assert list(res["rows"]) == ["cnt", "snes"]  # the drum's critic is not differentiable: no oracle
+    assert res["higher_is_better"] is True
+    assert all(0 <= r["final"]["mean"] <= 1 for r in res["rows"].values())  # a cosine similarity

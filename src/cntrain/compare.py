@@ -13,6 +13,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import logging
+import math
 import shutil
 import sys
 import time
@@ -61,7 +62,7 @@ def _parser() -> _Parser:
 
 def parse(argv: list[str]) -> argparse.Namespace:
     """Parse and check the arguments (``SystemExit(2)`` with one ``cntrain: error:`` line)."""
-    from .compare_methods import METHODS
+    from .compare_methods import DEFAULT_METHODS, METHODS, SB3
     from .compare_tasks import TASKS, build
 
     p = _parser()
@@ -69,7 +70,7 @@ def parse(argv: list[str]) -> argparse.Namespace:
     if args.task not in TASKS:
         p.error(f"unknown task {args.task!r}; choose one of {', '.join(TASKS)}")
     methods = [m for chunk in args.methods for m in chunk.split(",") if m]
-    methods = list(METHODS) if methods == ["all"] else methods
+    methods = list(DEFAULT_METHODS) if methods == ["all"] else methods
     bad = [m for m in methods if m not in METHODS]
     if bad or not methods or len(set(methods)) != len(methods):
         p.error(f"--methods: unknown or repeated {bad or methods}; choose from {', '.join(METHODS)}")
@@ -82,6 +83,9 @@ def parse(argv: list[str]) -> argparse.Namespace:
     ct = build(args.task)
     if "oracle" in methods and not ct.differentiable:
         methods.remove("oracle")
+    if not ct.sb3 and any(m in SB3 for m in methods):
+        p.error(f"--methods: {', '.join(m for m in methods if m in SB3)} need an environment; "
+                f"{args.task} has none (pendulum has)")
     args.methods, args.compare_task = methods, ct
     args.out = args.out or Path(f"runs/compare-{args.task}")
     return args
@@ -94,7 +98,6 @@ def _log(args: argparse.Namespace, msg: str) -> None:
 
 def run(args: argparse.Namespace, command: str) -> dict[str, Any]:
     """Train every method on every seed and write the results into ``args.out``."""
-    from .compare_core import val_error
     from .compare_methods import GRIDS, PEERS, default_settings, run_method, tune
     from .compare_report import aggregate, plot, results, table
     from .experiments.common import derive_seed, machine, write_json
@@ -104,7 +107,7 @@ def run(args: argparse.Namespace, command: str) -> dict[str, Any]:
     tuning: dict[str, Any] = {}
     chosen: dict[str, Any] = {m: default_settings(ct.task.name, m) for m in args.methods}
     if args.tune:
-        x_tune = ct.task.inputs(args.n_val, derive_seed(TUNE_SEED, "val_inputs"))
+        x_tune = ct.validation_inputs(args.n_val, derive_seed(TUNE_SEED, "val_inputs"))
         for m in args.methods:
             if GRIDS.get(m):
                 chosen[m], tried = tune(ct, m, budget, TUNE_SEED, x_tune, lambda s: _log(args, s))
@@ -113,24 +116,27 @@ def run(args: argparse.Namespace, command: str) -> dict[str, Any]:
     for m in args.methods:
         runs, finals = [], []
         for seed in range(args.seed, args.seed + args.seeds):
-            x_val = ct.task.inputs(args.n_val, derive_seed(seed, "val_inputs"))
+            x_val = ct.validation_inputs(args.n_val, derive_seed(seed, "val_inputs"))
             r = run_method(ct, m, budget, seed, x_val, chosen[m], args.points)
             runs.append(r)
-            finals.append(ct.test_error(r.network))
-            val = val_error(ct.task.critic, r.network, x_val, ct.scale)
-            _log(args, f"{m} seed {seed}: test {finals[-1]:.4g}, val {val:.4g}, {r.evals:,} evals, "
-                       f"{r.wall_s:.1f} s")
+            finals.append(r.test_error if r.test_error is not None else ct.test_error(r.network))
+            val = ct.val_error(r.network, x_val) if r.curve else math.nan
+            sign = -1.0 if ct.higher_is_better else 1.0  # the log shows the metric itself
+            _log(args, f"{m} seed {seed}: test {sign * finals[-1]:.4g}, val {sign * val:.4g}, {r.evals:,} "
+                       f"evals, {r.wall_s:.1f} s")
         s = chosen[m]
         rows[m] = aggregate(runs, finals, dataclasses.asdict(s) if s is not None else ct.recipe)
     name = args.budget if args.budget_evals is None else "custom"  # --budget-evals: no preset
-    res = results(ct.task.name, name, budget, ct.metric, rows, PEERS, seeds=args.seeds,
+    res = results(ct.task.name, name, budget, ct.metric, rows, PEERS, higher_is_better=ct.higher_is_better,
+                  seeds=args.seeds,
                   tuning=tuning or "saved defaults (compare_methods.DEFAULTS)", machine=machine(),
                   command=command)
     write_json(args.out / "results.json", res)
     atomic_write_text(args.out / "table.md", table(res, command))
     title = f"{ct.task.name}: {budget:,} critic evaluations, {args.seeds} seeds"
-    plot(args.out / "curves_evals.png", rows, "evals", title, f"validation {ct.metric}")
-    plot(args.out / "curves_wall.png", rows, "wall", title, f"validation {ct.metric}")
+    ylabel = f"validation {'minus ' if ct.higher_is_better else ''}{ct.metric}"
+    plot(args.out / "curves_evals.png", rows, "evals", title, ylabel)
+    plot(args.out / "curves_wall.png", rows, "wall", title, ylabel)
     return res
 
 
@@ -140,9 +146,11 @@ def main(argv: list[str]) -> int:
     from .experiments.common import prepare_out
 
     args = parse(argv)
-    if any(m in ALGORITHMS for m in args.methods):
+    if any(m in ALGORITHMS or m == "cnt_snes" for m in args.methods):
         require_extra("evotorch", "peers", "cntrain compare --methods " + ",".join(args.methods))
         logging.getLogger("evotorch").setLevel(logging.WARNING)
+    if any(m in ("ddpg", "td3", "sac") for m in args.methods):
+        require_extra("stable_baselines3", "paper", "cntrain compare --methods " + ",".join(args.methods))
     try:
         created = prepare_out(args.out, args.overwrite, False)
     except (FileExistsError, ValueError) as exc:

@@ -56,6 +56,8 @@ class MethodRun:
     """``(evals, wall_s, validation error)`` at every measurement."""
     info: dict[str, float] = field(default_factory=dict)
     """Method-specific figures (steps, generations, ...)."""
+    test_error: float | None = None
+    """The test error where the method scored itself (SB3 agents); None: the task's ``test_error``."""
 
 
 class Tracker:

@@ -1,28 +1,38 @@
 """The methods of ``cntrain compare`` on one task and seed, each on the same budget of critic
-evaluations (docs/compare.md): CNT (N = 3, 5), the EvoTorch searchers, REINFORCE and the
-gradient oracle; with each method's tuning grid (at most 8 settings) and tuned defaults.
+evaluations (docs/compare.md): CNT (N = 3, 5), the EvoTorch searchers, REINFORCE, the gradient
+oracle, the combination ``cnt_snes`` (CNT for half the budget, then SNES from CNT's network) and,
+on the pendulum, Stable-Baselines3's DDPG/TD3/SAC (counted in environment steps); with each
+method's tuning grid (at most 8 settings) and tuned defaults.
 """
 
 from __future__ import annotations
 
+import copy
 import math
 from collections.abc import Callable
-from typing import Any
+from typing import Any, Literal, cast
 
 import torch
 from torch import Tensor, nn
 
 from .baselines.es import ALGORITHMS, ESSettings, train_es
 from .baselines.reinforce import ReinforceSettings, train_reinforce
-from .compare_core import CountedCritic, MethodRun, Tracker, val_error
+from .compare_core import CountedCritic, MethodRun, Tracker
 from .compare_tasks import CompareTask
 from .core.schedule import lr_at
 
-__all__ = ["DEFAULTS", "GRIDS", "METHODS", "PEERS", "run_method", "train_cnt", "train_oracle"]
+__all__ = ["DEFAULTS", "DEFAULT_METHODS", "GRIDS", "METHODS", "PEERS", "SB3", "run_method", "train_cnt",
+           "train_cnt_es", "train_oracle", "train_sb3_row"]
 
-METHODS = ("cnt", "cnt5", "pgpe", "snes", "cem", "cmaes", "reinforce", "oracle")
+METHODS = ("cnt", "cnt5", "pgpe", "snes", "cem", "cmaes", "reinforce", "oracle", "cnt_snes",
+           "ddpg", "td3", "sac")
 PEERS = ("pgpe", "snes", "cem", "cmaes", "reinforce")
-"""The methods a user would pick instead of CNT (``best_peer`` is chosen among them)."""
+"""The methods a user would pick instead of CNT on the same critic (``best_peer`` is chosen among
+them; the SB3 rows learn from environment steps, not critic evaluations, and stand apart)."""
+SB3 = ("ddpg", "td3", "sac")
+"""Stable-Baselines3 agents (rl-baselines3-zoo settings), where the task has an environment."""
+DEFAULT_METHODS = METHODS[:8]
+"""What ``--methods all`` runs (the combination and SB3 rows are asked for by name)."""
 
 Settings = ESSettings | ReinforceSettings | None
 
@@ -38,6 +48,7 @@ GRIDS: dict[str, list[Settings]] = {
     "cem": _es_grid(False),
     "cmaes": _es_grid(False),
     "reinforce": [ReinforceSettings(lr, sd) for lr in (1e-3, 3e-4) for sd in (0.05, 0.3)],
+    "cnt_snes": [ESSettings(64, batch, sd) for batch in (32, 256) for sd in (0.002, 0.01)],  # SNES half
 }
 """Each method's tuning grid (CNT and the oracle: the task's recipe, untuned)."""
 
@@ -53,7 +64,7 @@ DEFAULTS: dict[str, dict[str, Settings]] = {
 
 FALLBACK: dict[str, Settings] = {"pgpe": ESSettings(64, 32, 0.01, 0.005), "snes": ESSettings(64, 32, 0.01),
                                  "cem": ESSettings(64, 32, 0.01), "cmaes": ESSettings(64, 32, 0.01),
-                                 "reinforce": ReinforceSettings()}
+                                 "reinforce": ReinforceSettings(), "cnt_snes": ESSettings(64, 32, 0.002)}
 
 
 def default_settings(task: str, method: str) -> Settings:
@@ -65,16 +76,21 @@ def train_cnt(ct: CompareTask, n: int, budget: int, seed: int, x_val: Tensor, po
     """CNT with ``n`` networks and the task's recipe for ``budget // (n * batch)`` steps; the
     curve is the best network's validation error, the result the best-validated network."""
     batch = int(ct.recipe["batch_size"])
-    steps = max(1, budget // (n * batch))
-    trainer = ct.task.trainer(n_networks=n, seed=seed, selection="best", quiet=True, **ct.recipe)
-    tracker = Tracker(lambda net: val_error(ct.task.critic, net, x_val, ct.scale), budget, points)
+    steps, every = max(1, budget // (n * batch)), max(1, budget // (n * batch) // points)
+    extra: dict[str, Any] = dict(ct.recipe)
+    if ct.schedule is not None:
+        extra["lr_schedule"] = ct.schedule(steps, every)
+    if ct.val_score is not None:
+        extra["val_score"] = ct.val_score(x_val)
+    trainer = ct.task.trainer(n_networks=n, seed=seed, selection="best", quiet=True, **extra)
+    tracker = Tracker(lambda net: ct.val_error(net, x_val), budget, points)
     tracker.record(0, ct.scale * -max(trainer.validate(x_val)))
 
     def on_eval(step: int, scores: list[float], networks: list[nn.Module]) -> bool:
         tracker.record(step * n * batch, ct.scale * -max(scores))
         return False
 
-    res = trainer.fit(ct.task.sample, max_steps=steps, val_inputs=x_val, eval_every=max(1, steps // points),
+    res = trainer.fit(ct.task.sample, max_steps=steps, val_inputs=x_val, eval_every=every,
                       patience=None, on_eval=on_eval)
     net = res.network.eval()
     return MethodRun(net, steps * n * batch, tracker.wall(), list(tracker.curve), {"steps": float(steps)})
@@ -91,11 +107,12 @@ def train_oracle(ct: CompareTask, budget: int, seed: int, x_val: Tensor, points:
     lr = float(ct.recipe["lr"])
     opt = torch.optim.Adam(net.parameters(), lr=lr)
     counted, gen = CountedCritic(ct.task.critic), torch.Generator().manual_seed(seed)
-    tracker = Tracker(lambda m: val_error(ct.task.critic, m, x_val, ct.scale), budget, points)
+    tracker = Tracker(lambda m: ct.val_error(m, x_val), budget, points)
     tracker.measure(0, net)
+    schedule = ct.recipe.get("lr_schedule", "cosine")
     for step in range(steps):
         for group in opt.param_groups:
-            group["lr"] = lr_at(step, steps, lr, ct.recipe["lr_schedule"], ct.recipe["lr_final"], 0)
+            group["lr"] = lr_at(step, steps, lr, schedule, ct.recipe["lr_final"], 0)
         x = ct.task.sample(batch, gen)
         loss = -counted(x, net(x).unsqueeze(0)).mean()
         opt.zero_grad(set_to_none=True)
@@ -106,15 +123,60 @@ def train_oracle(ct: CompareTask, budget: int, seed: int, x_val: Tensor, points:
     return tracker.finish(counted.evals, net, {"steps": float(steps)})
 
 
+def train_cnt_es(ct: CompareTask, budget: int, seed: int, x_val: Tensor, settings: ESSettings,
+                 points: int = 20) -> MethodRun:
+    """The combination: CNT (N = 3, the recipe) for half of ``budget``, then SNES for the rest,
+    its search centred on CNT's best-validated network (stdev ``settings.stdev_init``).  The
+    curve runs on: the ES half's evaluations and seconds follow CNT's.  The network reported is
+    the better-validated of CNT's and the ES half's (the ES half keeps its start if it never
+    improves on it)."""
+    first = train_cnt(ct, 3, budget // 2, seed, x_val, max(1, points // 2))
+    start = first.network
+
+    def from_cnt() -> nn.Module:
+        return copy.deepcopy(start).train()
+
+    second = train_es("snes", from_cnt, ct.task.sample, ct.task.critic, budget=budget - first.evals,
+                      settings=settings, seed=seed, score=lambda net: ct.val_error(net, x_val),
+                      points=max(1, points - points // 2))
+    curve = list(first.curve) + [(first.evals + e, first.wall_s + w, v) for e, w, v in second.curve]
+    best = min(curve, key=lambda p: p[2])
+    network = second.network if best in curve[len(first.curve):] else first.network
+    info = {"cnt_evals": float(first.evals), "es_generations": second.info["generations"]}
+    return MethodRun(network, first.evals + second.evals, first.wall_s + second.wall_s, curve, info)
+
+
+def train_sb3_row(ct: CompareTask, algo: str, seed: int) -> MethodRun:
+    """Stable-Baselines3 ``algo`` with rl-baselines3-zoo's settings (:mod:`cntrain.baselines.sb3`)
+    on the task's environment; its cost is *environment steps* (``evals``), not critic
+    evaluations, and it has no validation curve; ``test_error`` is its 100 evaluation episodes."""
+    if not ct.sb3:
+        raise ValueError(f"{algo} needs an environment; {ct.task.name} has none (pendulum has)")
+    from .baselines.sb3 import ZOO, sb3_planner, train_sb3
+    from .tasks import pendulum
+
+    model, wall = train_sb3(cast(Literal["ddpg", "td3", "sac"], algo), seed=seed)
+    returns = pendulum.run_episodes(sb3_planner(model), range(10_000, 10_100), apply=1)[0]
+    steps = int(ZOO[algo]["n_timesteps"])
+    error = -float(pendulum.summarize(returns)["mean"])
+    return MethodRun(nn.Identity(), steps, wall, [], {"env_steps": float(steps)}, test_error=error)
+
+
 def run_method(ct: CompareTask, method: str, budget: int, seed: int, x_val: Tensor,
                settings: Settings = None, points: int = 20) -> MethodRun:
     """Train ``method`` on ``ct`` for ``budget`` evaluations from seed ``seed``."""
     def score(net: nn.Module) -> float:
-        return val_error(ct.task.critic, net, x_val, ct.scale)
+        return ct.val_error(net, x_val)
 
     t = ct.task
     if method in ("cnt", "cnt5"):
         return train_cnt(ct, 3 if method == "cnt" else 5, budget, seed, x_val, points)
+    if method in SB3:
+        return train_sb3_row(ct, method, seed)
+    if method == "cnt_snes":
+        settings = settings if settings is not None else default_settings(t.name, method)
+        assert isinstance(settings, ESSettings)
+        return train_cnt_es(ct, budget, seed, x_val, settings, points)
     if method == "oracle":
         if not ct.differentiable:
             raise ValueError(f"the oracle needs a differentiable critic; {t.name}'s is not")
@@ -139,7 +201,7 @@ def tune(ct: CompareTask, method: str, budget: int, seed: int, x_val: Tensor,
     best, best_err = None, math.inf
     for s in GRIDS.get(method, []):
         run = run_method(ct, method, budget, seed, x_val, s)
-        err = val_error(ct.task.critic, run.network, x_val, ct.scale)
+        err = ct.val_error(run.network, x_val)
         tried.append({"settings": vars(s) if s is not None else None, "val_error": err, "wall_s": run.wall_s})
         log(f"  tune {method} {s}: val {err:.4g} ({run.wall_s:.1f} s)")
         if err < best_err:

@@ -32,7 +32,7 @@ def aggregate(runs: Sequence[MethodRun], finals: Sequence[float], settings: Any)
     """One method's row over its seeds: ``final`` (test error mean/std over seeds), ``evals``,
     ``wall_s`` (means), ``curve`` ``[[evals, validation error]]`` (mean over seeds), the band and
     the best validation error (the reported network's)."""
-    curve = _mean_curve([r.curve for r in runs])
+    curve = _mean_curve([r.curve for r in runs]) if all(r.curve for r in runs) else []
     return {
         "final": {"mean": statistics.fmean(finals),
                   "std": statistics.stdev(finals) if len(finals) > 1 else 0.0},
@@ -42,7 +42,7 @@ def aggregate(runs: Sequence[MethodRun], finals: Sequence[float], settings: Any)
         "curve": [[c[0], c[2]] for c in curve],
         "curve_wall": [[c[1], c[2]] for c in curve],
         "band": [[c[0], c[3], c[4]] for c in curve],
-        "best_val": statistics.fmean(min(p[2] for p in r.curve) for r in runs),
+        "best_val": statistics.fmean(min(p[2] for p in r.curve) for r in runs) if curve else math.nan,
         "settings": settings,
         "info": {k: statistics.fmean(r.info[k] for r in runs) for k in runs[0].info},
     }
@@ -56,19 +56,35 @@ def evals_to_reach(curve: Sequence[Sequence[float]], target: float) -> int | Non
     return None
 
 
+def _as_score(row: dict[str, Any]) -> dict[str, Any]:
+    """A row of errors as a row of scores (minus every metric value; evaluations, seconds kept)."""
+    out = dict(row)
+    out["final"] = {"mean": -row["final"]["mean"], "std": row["final"]["std"]}
+    out["per_seed"] = [-v for v in row["per_seed"]]
+    out["curve"] = [[e, -v] for e, v in row["curve"]]
+    out["curve_wall"] = [[w, -v] for w, v in row["curve_wall"]]
+    out["band"] = [[e, -hi, -lo] for e, lo, hi in row["band"]]
+    out["best_val"] = -row["best_val"]
+    return out
+
+
 def results(task: str, budget: str, budget_evals: int, metric: str, rows: Mapping[str, dict[str, Any]],
-            peers: Sequence[str], **extra: Any) -> dict[str, Any]:
-    """The results.json object: rows plus ``best_peer`` (lowest test mean among ``peers``) and
+            peers: Sequence[str], higher_is_better: bool = False, **extra: Any) -> dict[str, Any]:
+    """The results.json object: rows plus ``best_peer`` (best test mean among ``peers``) and
     ``cnt_evals_to_best_peer`` (where CNT's mean validation curve first reaches that peer's best
-    validation error; null if never, or without a cnt or peer row) and their ratio."""
+    validation error; null if never, or without a cnt or peer row) and their ratio.
+
+    ``rows`` hold errors (lower is better); with ``higher_is_better`` the metric is a score and
+    every metric value is written as minus the error (the score itself)."""
     ran = [p for p in peers if p in rows]
     best = min(ran, key=lambda p: rows[p]["final"]["mean"]) if ran else None
     to_best = ratio = None
     if best is not None and "cnt" in rows:
         to_best = evals_to_reach(rows["cnt"]["curve"], rows[best]["best_val"])
         ratio = None if to_best is None else to_best / max(1, rows[best]["evals"])
+    shown = {k: _as_score(v) for k, v in rows.items()} if higher_is_better else dict(rows)
     return {"task": task, "budget": budget, "budget_evals": budget_evals, "metric": metric,
-            "higher_is_better": False, "rows": dict(rows), "best_peer": best,
+            "higher_is_better": higher_is_better, "rows": shown, "best_peer": best,
             "cnt_evals_to_best_peer": to_best, "cnt_evals_ratio_to_best_peer": ratio, **extra}
 
 
@@ -81,12 +97,15 @@ def table(res: Mapping[str, Any], command: str) -> str:
     rows = res["rows"]
     seeds = len(next(iter(rows.values()))["per_seed"]) if rows else 0
     head = f"# compare {res['task']} ({res['budget']} budget: {res['budget_evals']:,} critic evaluations)"
+    better = "higher" if res.get("higher_is_better") else "lower"
     lines = [head, "",
-             f"Metric: {res['metric']} on the test set, lower is better; mean ± std over {seeds} seeds.", "",
-             "| method | test error | std | evaluations | wall s | best validation |",
+             f"Metric: {res['metric']} on the test set, {better} is better; "
+             f"mean ± std over {seeds} seeds.", "",
+             "| method | test metric | std | evaluations | wall s | best validation |",
              "|---|---|---|---|---|---|"]
     for name, r in rows.items():
-        lines.append(f"| {name} | {_fmt(r['final']['mean'])} | {_fmt(r['final']['std'])} | {r['evals']:,} | "
+        cost = f"{r['evals']:,}" + (" env steps" if "env_steps" in r.get("info", {}) else "")
+        lines.append(f"| {name} | {_fmt(r['final']['mean'])} | {_fmt(r['final']['std'])} | {cost} | "
                      f"{r['wall_s']:.1f} | {_fmt(r['best_val'])} |")
     lines += ["", f"- best peer: {res['best_peer']}"]
     to = res["cnt_evals_to_best_peer"]
@@ -99,8 +118,8 @@ def table(res: Mapping[str, Any], command: str) -> str:
 
 
 def plot(path: Path, rows: Mapping[str, dict[str, Any]], x: str, title: str, ylabel: str) -> None:
-    """Validation error against ``x`` ("evals" or "wall"), log y, one line per method and a
-    min..max band over seeds."""
+    """Validation error against ``x`` ("evals" or "wall"), log y (linear where an error is <= 0),
+    one line per method and a min..max band over seeds."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -108,12 +127,16 @@ def plot(path: Path, rows: Mapping[str, dict[str, Any]], x: str, title: str, yla
 
     fig, ax = plt.subplots(figsize=(7.5, 4.5), dpi=120)
     for name, r in rows.items():
+        if not r["curve"]:  # no validation curve (the SB3 rows)
+            continue
         xs = [p[0] for p in (r["curve"] if x == "evals" else r["curve_wall"])]
         ys = [p[1] for p in r["curve"]]
         (line,) = ax.plot(xs, ys, label=name, lw=1.4)
         ax.fill_between(xs, [b[1] for b in r["band"]], [b[2] for b in r["band"]], color=line.get_color(),
                         alpha=0.2, lw=0)
-    ax.set_yscale("log")
+    values = [p[1] for r in rows.values() for p in r["curve"]]
+    if values and min(values) > 0:  # log scale for errors; a score-based error can be <= 0
+        ax.set_yscale("log")
     ax.set_xlabel("critic evaluations" if x == "evals" else "wall seconds (training, validation included)")
     ax.set_ylabel(ylabel)
     ax.set_title(title)

@@ -1,9 +1,12 @@
 """The tasks of ``cntrain compare``: each one's :class:`~cntrain.tasks.base.Task`, CNT recipe,
 budget in steps, error metric and whether its critic is differentiable (the oracle).
 
-Every critic here is minus an error, so the validation error of a network is
-``scale * -mean critic`` (:func:`cntrain.compare_core.val_error`) and the test error is the
-task's own ``evaluate(net)["mean"]`` in the same unit.
+Inside ``compare`` every method minimises an *error*, lower is better.  Where the critic is
+minus an error (arm, griewank, ik, fk) the validation error of a network is ``scale * -mean
+critic`` (:func:`cntrain.compare_core.val_error`) and the test error the task's own
+``evaluate(net)["mean"]``.  The pendulum's metric is a return (higher is better): its error is
+minus the return of closed-loop episodes (validation: simulated from reset-like starts; test:
+gymnasium's 100 evaluation episodes), and the report shows the return again.
 """
 
 from __future__ import annotations
@@ -39,16 +42,42 @@ class CompareTask:
     """Whether the critic can be differentiated (the oracle row)."""
     scale: float = 1.0
     """Validation error = ``scale * -mean critic`` (metres -> cm for ik)."""
+    higher_is_better: bool = False
+    """The metric is a score (a return): the error is minus it, the report shows the score."""
+    val_set: Callable[[int, int], Tensor] | None = None
+    """``(n, seed) -> x_val``: the validation inputs (None: ``task.inputs``, the sampler's)."""
+    val_score: Callable[[Tensor], Callable[[list[nn.Module]], list[float]]] | None = None
+    """``x_val -> (networks -> scores)``, higher is better: the validation of every method (CNT's
+    trainer keeps its networks by it); None: the critic's mean on ``x_val``."""
+    schedule: Callable[[int, int], Any] | None = None
+    """``(steps, eval_every) -> lr_schedule`` of CNT's trainer where the recipe's depends on them."""
+    test_key: str = "mean"
+    """The key of ``task.evaluate(net)`` that is the test metric."""
+    sb3: bool = False
+    """Whether Stable-Baselines3's DDPG/TD3/SAC run on this task's environment (pendulum)."""
     notes: list[str] = field(default_factory=list)
 
     def budget(self, name: str) -> int:
         """Critic evaluations of budget ``name``."""
         return 3 * int(self.recipe["batch_size"]) * self.steps[name]
 
+    def validation_inputs(self, n: int, seed: int) -> Tensor:
+        """The validation inputs ``[n, in]`` of one training seed (:attr:`val_set` or the sampler)."""
+        return self.val_set(n, seed) if self.val_set is not None else self.task.inputs(n, seed)
+
+    def val_error(self, net: nn.Module, x_val: Tensor) -> float:
+        """Validation error of one network, lower is better (:attr:`val_score` or the critic)."""
+        if self.val_score is not None:
+            return self.scale * -float(self.val_score(x_val)([net])[0])
+        from .compare_core import val_error
+
+        return val_error(self.task.critic, net, x_val, self.scale)
+
     def test_error(self, net: nn.Module) -> float:
-        """The task's test metric of one network (its own test set)."""
+        """The task's test metric of one network (its own test set), as an error (lower is better)."""
         assert self.task.evaluate is not None
-        return float(self.task.evaluate(net)["mean"])
+        value = float(self.task.evaluate(net)[self.test_key])
+        return -value if self.higher_is_better else value
 
 
 def _arm_fk(q: Tensor) -> Tensor:
@@ -120,8 +149,38 @@ def _fk() -> CompareTask:
                        {"quick": 3000, "paper": 200_000}, differentiable=True, scale=100.0)
 
 
-TASKS: dict[str, Callable[[], CompareTask]] = {"arm": _arm, "griewank": _griewank, "ik": _ik, "fk": _fk}
-"""Task name -> builder (pendulum and drum: not yet, see docs/compare.md)."""
+def _pendulum() -> CompareTask:
+    from .tasks import pendulum
+
+    def starts(n: int, seed: int) -> Tensor:  # reset-like states, as the pendulum experiment validates
+        return pendulum.reset_states(n, torch.Generator().manual_seed(seed))
+
+    def schedule(steps: int, every: int) -> Any:
+        return pendulum.chunked_cosine(1e-3, 5e-5, every, steps)
+
+    return CompareTask(pendulum.task(), "100-episode mean return (Pendulum-v1)",
+                       {"lr": 1e-3, "batch_size": 256, "lr_final": 5e-5},
+                       {"quick": 10_000, "paper": 60_000}, differentiable=True, higher_is_better=True,
+                       val_set=starts, val_score=lambda x0: pendulum.episode_val_score(x0, 5),
+                       schedule=schedule, sb3=True,
+                       notes=["paper design: 3 x 30 ReLU, 25 planned torques, 5 applied, 25-step critic"])
+
+
+def _drum() -> CompareTask:
+    from .tasks import drum
+
+    return CompareTask(drum.task(), "strict 10 ms cosine similarity, simulation (Table 6)",
+                       {"lr": 3e-3, "batch_size": 128, "lr_schedule": "cosine", "lr_final": 1.5e-4,
+                        "backend": "loop"},
+                       {"quick": 5000, "paper": 30_000}, differentiable=False, higher_is_better=True,
+                       test_key="sim",
+                       notes=["validation: the dense critic's mean on validation windows, for every "
+                              "method (not the drum experiment's strict validation and staged replay)"])
+
+
+TASKS: dict[str, Callable[[], CompareTask]] = {"arm": _arm, "griewank": _griewank, "ik": _ik, "fk": _fk,
+                                                "pendulum": _pendulum, "drum": _drum}
+"""Task name -> builder."""
 
 
 def build(name: str) -> CompareTask:
