@@ -21,7 +21,7 @@ from .core.trainer import CollaborativeTrainer
 from .nets import mlp
 from .tasks import griewank as task
 
-__all__ = ["bench_step", "time_ms"]
+__all__ = ["bench_step", "bench_ik", "time_ms"]
 
 
 def time_ms(
@@ -87,12 +87,15 @@ def bench_step(widths: Sequence[int] = (200, 1000), batch_size: int = 256, repea
 
 def bench_ik(checkpoint: str, n_targets: int = 10_000, repeats: int = 5, seed: int = 0,
              urdf: str | None = None, ee: str | None = None, jacobian_retries: int = 4,
-             jacobian_iterations: int = 50) -> dict[str, Any]:
+             jacobian_iterations: int = 50, refine_iterations: Sequence[int] = (1, 2, 5, 10)) -> dict[str, Any]:
     """``cntrain bench ik``: the trained IK network against Jacobian IK on the same
-    ``n_targets`` reachable targets (one batch each), and FK critic evaluations per
-    second at CNT's batch (3 networks x 256)."""
-    from .baselines.jacobian_ik import jacobian_ik
-    from .solve import load_ik
+    ``n_targets`` reachable targets (one batch each), the network-seeded Jacobian refinement
+    (``refined``: one row per K in ``refine_iterations`` and the default K, end to end: network,
+    refinement and fallbacks), and FK critic evaluations per second at CNT's batch (3 networks x 256).
+    Jacobian IK and the refined rows run in ``min(repeats, 3)`` interleaved rounds (so a machine
+    that gets busier or quieter affects both alike); their times are the medians."""
+    from .baselines.jacobian_ik import REFINE_ITERATIONS, jacobian_ik
+    from .solve import RefinedIK, load_ik
     from .tasks.ik import reach_errors, target_sampler
 
     net, chain = load_ik(checkpoint, urdf, ee)
@@ -101,10 +104,31 @@ def bench_ik(checkpoint: str, n_targets: int = 10_000, repeats: int = 5, seed: i
     with torch.no_grad():
         ms = time_ms({"net": lambda: net(x), "fk": lambda: chain.fk(q3)}, repeats, warmup=2, calls=3)
     _, net_err = reach_errors(net, chain, x)
-    jac = jacobian_ik(chain, x, jacobian_retries, jacobian_iterations, seed=seed, chunk=n_targets)
-    net_rate, jac_rate = n_targets / (ms["net"] / 1e3), n_targets / jac.wall_s
+    solvers = {k: RefinedIK(net, chain, k, fallback_retries=jacobian_retries, fallback_iterations=jacobian_iterations)
+               for k in sorted({*refine_iterations, REFINE_ITERATIONS})}
+    jac_walls: list[float] = []
+    walls: dict[int, list[float]] = {k: [] for k in solvers}
+    for _ in range(max(1, min(repeats, 3))):
+        jac = jacobian_ik(chain, x, jacobian_retries, jacobian_iterations, seed=seed, chunk=n_targets)
+        jac_walls.append(jac.wall_s)
+        results = {k: ik(x) for k, ik in solvers.items()}  # deterministic: the same answers every round
+        for k, res in results.items():
+            walls[k].append(res.wall_s)
+    net_rate, jac_rate = n_targets / (ms["net"] / 1e3), n_targets / statistics.median(jac_walls)
+    refined = []
+    for k, res in results.items():
+        rate = n_targets / statistics.median(walls[k])
+        refined.append({"iterations": k, "solutions_per_s": rate, "mean_error_cm": 100 * float(res.error.mean()),
+                        "max_error_cm": 100 * float(res.error.max()),
+                        "within_1mm": float((res.error < 1e-3).double().mean()),
+                        "fallbacks": int(res.fell_back.sum()), "speedup_vs_jacobian": rate / jac_rate,
+                        "default": k == REFINE_ITERATIONS})
     return {"net_solutions_per_s": net_rate, "jacobian_solutions_per_s": jac_rate,
             "speedup": net_rate / jac_rate, "net_mean_error_cm": 100 * float(net_err.mean()),
+            "net_max_error_cm": 100 * float(net_err.max()),
+            "net_within_1mm": float((net_err < 1e-3).double().mean()),
             "jacobian_mean_error_cm": 100 * float(jac.error.mean()),
-            "jacobian_success_rate": jac.success_rate, "fk_evals_per_s": 3 * 256 / (ms["fk"] / 1e3),
+            "jacobian_max_error_cm": 100 * float(jac.error.max()),
+            "jacobian_success_rate": jac.success_rate, "refined": refined,
+            "fk_evals_per_s": 3 * 256 / (ms["fk"] / 1e3), "rounds": len(jac_walls),
             "n_targets": n_targets, "threads": torch.get_num_threads(), "checkpoint": str(checkpoint)}

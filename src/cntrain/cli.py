@@ -128,7 +128,8 @@ def _kinematics_args(p: argparse.ArgumentParser) -> None:
 
 
 def _ik(what: str, args: list[str]) -> int:
-    from .solve import format_solutions, read_targets, solve
+    from .baselines.jacobian_ik import REFINE_ITERATIONS
+    from .solve import format_solutions, read_targets, refine, solve
 
     p = argparse.ArgumentParser(prog=f"cntrain ik {what}",
                                 description="joint angles for target positions from a trained IK network")
@@ -136,19 +137,46 @@ def _ik(what: str, args: list[str]) -> int:
                    help="checkpoint of `cntrain reproduce ik` (checkpoints/*.pt)")
     p.add_argument("--targets", required=True, help="FILE.csv (x,y,z rows) or FILE.npy ([M, 3]), metres")
     p.add_argument("--out", default=None, help="write the solutions as CSV here instead of printing them")
+    p.add_argument("--refine", action="store_true",
+                   help="exact IK: the network's answer starts Jacobian steps; targets still outside "
+                        "--tolerance fall back to multi-start Jacobian IK (CSV columns within_tolerance, fell_back)")
+    p.add_argument("--iterations", type=int, default=None,
+                   help=f"with --refine: Jacobian iterations from the network's answer (default {REFINE_ITERATIONS})")
+    p.add_argument("--tolerance", type=float, default=1e-3, help="with --refine: metres (default 1 mm)")
+    p.add_argument("--no-fallback", action="store_true",
+                   help="with --refine: no multi-start fallback (bounded time); misses are only flagged")
     _kinematics_args(p)
     ns = p.parse_args(args)
+    if not ns.refine and (ns.iterations is not None or ns.no_fallback or ns.tolerance != 1e-3):
+        raise ValueError("--iterations, --tolerance and --no-fallback need --refine")
+    iterations = REFINE_ITERATIONS if ns.iterations is None else ns.iterations
+    if iterations < 0 or not ns.tolerance > 0:
+        raise ValueError(f"--iterations must be >= 0 and --tolerance > 0 (metres), got {iterations} and "
+                         f"{ns.tolerance}")
     targets = read_targets(ns.targets)
-    q, err, chain = solve(ns.checkpoint, targets, ns.urdf, ns.ee)
-    text = format_solutions(targets, q, err, chain)
+    if ns.refine:
+        res, chain = refine(ns.checkpoint, targets, iterations, ns.urdf, ns.ee, ns.tolerance,
+                            fallback=not ns.no_fallback)
+        q, err = res.q, res.error
+        text = format_solutions(targets, q, err, chain, res)
+    else:
+        q, err, chain = solve(ns.checkpoint, targets, ns.urdf, ns.ee)
+        text = format_solutions(targets, q, err, chain)
     if ns.out is None:
         print(text, end="")
     else:
         atomic_write_text(ns.out, text)
+    written = f"; written to {ns.out}" if ns.out else ""
+    if ns.refine:
+        missed = int((~res.converged).sum())
+        print(f"{len(err)} targets, {iterations} Jacobian iterations from the network: mean FK error "
+              f"{1e3 * float(err.mean()):.4f} mm, max {1e3 * float(err.max()):.4f} mm, "
+              f"{int(res.fell_back.sum())} fell back to multi-start Jacobian IK, {missed} not within "
+              f"{1e3 * ns.tolerance:g} mm (out of reach or missed; within_tolerance=0){written}", file=sys.stderr)
+        return 0
     far = int((err > 0.01).sum())
     print(f"{len(err)} targets: mean FK error {100 * float(err.mean()):.3f} cm, "
-          f"max {100 * float(err.max()):.3f} cm, {far} beyond 1 cm (out of reach or missed)"
-          + (f"; written to {ns.out}" if ns.out else ""),
+          f"max {100 * float(err.max()):.3f} cm, {far} beyond 1 cm (out of reach or missed)" + written,
           file=sys.stderr)
     return 0
 
@@ -164,11 +192,21 @@ def _bench(what: str, args: list[str]) -> int:
                        help="IK checkpoint (e.g. runs/ik/checkpoints/theta@200.pt)")
         p.add_argument("--n-targets", type=int, default=10_000)
         p.add_argument("--repeats", type=int, default=5)
+        p.add_argument("--refine-iterations", default="1,2,5,10",
+                       help="comma-separated K: rows of the network-seeded Jacobian refinement (and the default K)")
         _kinematics_args(p)
         ik_ns = p.parse_args(args)
         if ik_ns.n_targets < 1 or ik_ns.repeats < 1:
             raise ValueError("--n-targets and --repeats must be >= 1")
-        result = bench_ik(ik_ns.checkpoint, ik_ns.n_targets, ik_ns.repeats, urdf=ik_ns.urdf, ee=ik_ns.ee)
+        try:
+            ks = [int(k) for k in ik_ns.refine_iterations.split(",")]
+        except ValueError:
+            raise ValueError(f"--refine-iterations must be comma-separated integers, got "
+                             f"{ik_ns.refine_iterations!r}") from None
+        if min(ks) < 0:
+            raise ValueError("--refine-iterations must be >= 0")
+        result = bench_ik(ik_ns.checkpoint, ik_ns.n_targets, ik_ns.repeats, urdf=ik_ns.urdf, ee=ik_ns.ee,
+                          refine_iterations=ks)
         print(json.dumps(result, indent=2))
         return 0
     p.add_argument("--widths", default="200,1000", help="comma-separated hidden widths")
@@ -335,6 +373,8 @@ def _parser() -> argparse.ArgumentParser:
                    add_help=False)
     sub.add_parser("compare", help="CNT against evolution strategies, REINFORCE and the gradient oracle on "
                    "one task, same network, critic and budget: compare TASK --help", add_help=False)
+    sub.add_parser("sweep", help="a grid of --set values x seeds, each a Ray Tune trial: sweep EXPERIMENT "
+                   "--help", add_help=False)
     return parser
 
 
@@ -360,6 +400,10 @@ def main(argv: Sequence[str] | None = None) -> int:
             from .compare import main as compare
 
             return compare(rest)
+        if ns.command == "sweep":
+            from .sweep import main as sweep
+
+            return sweep(rest)
         return _bench(ns.what, rest)
     except (ValueError, OSError, MissingExtraError) as exc:  # CheckpointError is a ValueError
         print(f"cntrain: error: {_one_line(exc)}", file=sys.stderr)

@@ -160,7 +160,7 @@ def _pendulum() -> CompareTask:
 
     return CompareTask(pendulum.task(), "100-episode mean return (Pendulum-v1)",
                        {"lr": 1e-3, "batch_size": 256, "lr_final": 5e-5},
-                       {"quick": 10_000, "paper": 60_000}, differentiable=True, higher_is_better=True,
+                       {"quick": 40_000, "paper": 60_000}, differentiable=True, higher_is_better=True,
                        val_set=starts, val_score=lambda x0: pendulum.episode_val_score(x0, 5),
                        schedule=schedule, sb3=True,
                        notes=["paper design: 3 x 30 ReLU, 25 planned torques, 5 applied, 25-step critic"])

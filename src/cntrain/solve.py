@@ -5,12 +5,20 @@ A checkpoint of ``cntrain reproduce ik`` (``checkpoints/theta@200.pt``, ``cnt@20
 the kinematic chain (URDF text, end-effector link), so solving needs nothing else.
 Targets that are out of reach get the network's best effort and their FK error; they
 never stop the run.
+
+Fast and exact IK (``cntrain ik solve --refine``): :class:`RefinedIK` takes the network's answer as
+the single start of a few pytorch-kinematics Jacobian steps
+(:func:`~cntrain.baselines.jacobian_ik.refine_ik`); a target still outside the tolerance (1 mm) falls
+back to multi-start Jacobian IK, and every answer comes with its FK error, whether it is within the
+tolerance and whether it fell back.
 """
 
 from __future__ import annotations
 
 import csv
+import dataclasses
 import io
+import time
 from pathlib import Path
 from typing import Any
 
@@ -18,11 +26,12 @@ import numpy as np
 import torch
 from torch import Tensor, nn
 
+from .baselines.jacobian_ik import REFINE_ITERATIONS, RefineResult, refine_ik
 from .core.checkpoint import CheckpointError, check_network_io, inference_network, read_checkpoint
 from .tasks.ik import reach_errors
 from .tasks.kinematics import KinematicChain, load_chain
 
-__all__ = ["load_ik", "read_targets", "solve", "format_solutions"]
+__all__ = ["load_ik", "read_targets", "solve", "format_solutions", "RefinedIK", "refine"]
 
 
 def load_ik(path: str | Path, urdf: str | Path | None = None, ee: str | None = None
@@ -118,10 +127,65 @@ def solve(checkpoint: str | Path, targets: Tensor, urdf: str | Path | None = Non
     return q, err, chain
 
 
-def format_solutions(targets: Tensor, q: Tensor, err: Tensor, chain: KinematicChain) -> str:
-    """CSV text: target xyz, one column per joint, the FK error in metres."""
+class RefinedIK:
+    """IK for a control loop: ``ik(targets: [M, 3]) -> RefineResult`` (``q: [M, D]``, ``error: [M]``
+    in metres, ``converged``, ``fell_back``; ``wall_s`` counts the network's forward too).
+
+    The network ``net: [B, 3] -> [B, D]`` (or a :class:`~cntrain.BestByCritic` over several) answers,
+    its answer starts ``iterations`` Jacobian steps per target, and a target still ``tolerance`` or
+    more away runs multi-start Jacobian IK (``fallback_retries`` starts, ``fallback_iterations``
+    iterations; ``fallback=False``: no fallback, the miss is only flagged).  Deterministic."""
+
+    def __init__(self, net: nn.Module, chain: KinematicChain, iterations: int = REFINE_ITERATIONS,
+                 tolerance: float = 1e-3, fallback: bool = True, fallback_retries: int = 4,
+                 fallback_iterations: int = 50) -> None:
+        if iterations < 0 or not tolerance > 0 or fallback_retries < 1 or fallback_iterations < 1:
+            raise ValueError(f"iterations must be >= 0 (got {iterations}), tolerance > 0 (got {tolerance}), "
+                             "fallback_retries and fallback_iterations >= 1")
+        self.net, self.chain = net.eval(), chain
+        self.iterations, self.tolerance, self.fallback = iterations, tolerance, fallback
+        self.fallback_retries, self.fallback_iterations = fallback_retries, fallback_iterations
+
+    @classmethod
+    def load(cls, checkpoint: str | Path, urdf: str | Path | None = None, ee: str | None = None,
+             **options: Any) -> RefinedIK:
+        """From a checkpoint of ``cntrain reproduce ik`` (:func:`load_ik`); ``options`` as ``__init__``."""
+        net, chain = load_ik(checkpoint, urdf, ee)
+        return cls(net, chain, **options)
+
+    def __call__(self, targets: Tensor) -> RefineResult:
+        """Solve ``targets: [M, 3]`` (metres, the chain's root frame)."""
+        if targets.ndim != 2 or targets.shape[1] != 3 or len(targets) == 0:
+            raise ValueError(f"targets must have shape [M, 3] with M >= 1, got {list(targets.shape)}")
+        t0 = time.perf_counter()
+        with torch.no_grad():
+            x = targets.float()
+            q0 = torch.cat([self.net(x[i : i + 8192]) for i in range(0, len(x), 8192)])
+        res = refine_ik(self.chain, targets, q0, self.iterations, self.tolerance, self.fallback,
+                        self.fallback_retries, self.fallback_iterations)
+        return dataclasses.replace(res, wall_s=time.perf_counter() - t0)
+
+
+def refine(checkpoint: str | Path, targets: Tensor, iterations: int = REFINE_ITERATIONS,
+           urdf: str | Path | None = None, ee: str | None = None, tolerance: float = 1e-3,
+           fallback: bool = True) -> tuple[RefineResult, KinematicChain]:
+    """``(RefineResult, chain)`` for ``targets: [M, 3]``: :func:`solve`, then Jacobian refinement
+    (:class:`RefinedIK`; build one of those to solve many batches with one load)."""
+    ik = RefinedIK.load(checkpoint, urdf, ee, iterations=iterations, tolerance=tolerance, fallback=fallback)
+    return ik(targets), ik.chain
+
+
+def format_solutions(targets: Tensor, q: Tensor, err: Tensor, chain: KinematicChain,
+                     refined: RefineResult | None = None) -> str:
+    """CSV text: target xyz, one column per joint, the FK error in metres; with ``refined``
+    (its ``q`` and ``error`` are the ones given) also ``within_tolerance`` and ``fell_back`` (0/1)."""
     head = ["x", "y", "z", *chain.joint_names, "error_m"]
+    flags: list[str] = [""] * len(err)
+    if refined is not None:
+        head += ["within_tolerance", "fell_back"]
+        flags = [f",{int(c)},{int(f)}" for c, f in zip(refined.converged.tolist(), refined.fell_back.tolist(),
+                                                       strict=True)]
     lines = [",".join(head)]
-    for t, qi, e in zip(targets.tolist(), q.tolist(), err.tolist(), strict=True):
-        lines.append(",".join(f"{v:.6f}" for v in [*t, *qi]) + f",{e:.6g}")
+    for t, qi, e, fl in zip(targets.tolist(), q.tolist(), err.tolist(), flags, strict=True):
+        lines.append(",".join(f"{v:.6f}" for v in [*t, *qi]) + f",{e:.6g}" + fl)
     return "\n".join(lines) + "\n"
