@@ -138,7 +138,7 @@ def _ik() -> CompareTask:
 
     return CompareTask(ik_task(_chain()), "mean reach error (cm)",
                        {"lr": 1e-3, "batch_size": 256, "lr_schedule": "cosine", "lr_final": 5e-5},
-                       {"quick": 3000, "paper": 200_000}, differentiable=True, scale=100.0)
+                       {"quick": 1000, "paper": 200_000}, differentiable=True, scale=100.0)
 
 
 def _fk() -> CompareTask:
