@@ -87,13 +87,16 @@ def bench_step(widths: Sequence[int] = (200, 1000), batch_size: int = 256, repea
 
 def bench_ik(checkpoint: str, n_targets: int = 10_000, repeats: int = 5, seed: int = 0,
              urdf: str | None = None, ee: str | None = None, jacobian_retries: int = 4,
-             jacobian_iterations: int = 50, refine_iterations: Sequence[int] = (1, 2, 5, 10)) -> dict[str, Any]:
+             jacobian_iterations: int = 50, refine_iterations: Sequence[int] = (1, 2, 5, 10)
+             ) -> dict[str, Any]:
     """``cntrain bench ik``: the trained IK network against Jacobian IK on the same
     ``n_targets`` reachable targets (one batch each), the network-seeded Jacobian refinement
     (``refined``: one row per K in ``refine_iterations`` and the default K, end to end: network,
     refinement and fallbacks), and FK critic evaluations per second at CNT's batch (3 networks x 256).
     Jacobian IK and the refined rows run in ``min(repeats, 3)`` interleaved rounds (so a machine
-    that gets busier or quieter affects both alike); their times are the medians."""
+    that gets busier or quieter affects both alike); their times are the medians, of wall seconds
+    (``solutions_per_s``) and of this process's CPU seconds (``cpu_solutions_per_s``: less sensitive
+    to other jobs on a shared machine)."""
     from .baselines.jacobian_ik import REFINE_ITERATIONS, jacobian_ik
     from .solve import RefinedIK, load_ik
     from .tasks.ik import reach_errors, target_sampler
@@ -104,26 +107,38 @@ def bench_ik(checkpoint: str, n_targets: int = 10_000, repeats: int = 5, seed: i
     with torch.no_grad():
         ms = time_ms({"net": lambda: net(x), "fk": lambda: chain.fk(q3)}, repeats, warmup=2, calls=3)
     _, net_err = reach_errors(net, chain, x)
-    solvers = {k: RefinedIK(net, chain, k, fallback_retries=jacobian_retries, fallback_iterations=jacobian_iterations)
+    solvers = {k: RefinedIK(net, chain, k, fallback_retries=jacobian_retries,
+                            fallback_iterations=jacobian_iterations)
                for k in sorted({*refine_iterations, REFINE_ITERATIONS})}
     jac_walls: list[float] = []
+    jac_cpu: list[float] = []
     walls: dict[int, list[float]] = {k: [] for k in solvers}
+    cpu: dict[int, list[float]] = {k: [] for k in solvers}
+    results: dict[int, Any] = {}
     for _ in range(max(1, min(repeats, 3))):
+        c0 = time.process_time()
         jac = jacobian_ik(chain, x, jacobian_retries, jacobian_iterations, seed=seed, chunk=n_targets)
+        jac_cpu.append(time.process_time() - c0)
         jac_walls.append(jac.wall_s)
-        results = {k: ik(x) for k, ik in solvers.items()}  # deterministic: the same answers every round
-        for k, res in results.items():
-            walls[k].append(res.wall_s)
+        for k, ik in solvers.items():  # deterministic: the same answers every round
+            c0 = time.process_time()
+            results[k] = ik(x)
+            cpu[k].append(time.process_time() - c0)
+            walls[k].append(results[k].wall_s)
     net_rate, jac_rate = n_targets / (ms["net"] / 1e3), n_targets / statistics.median(jac_walls)
+    jac_cpu_rate = n_targets / statistics.median(jac_cpu)
     refined = []
     for k, res in results.items():
-        rate = n_targets / statistics.median(walls[k])
-        refined.append({"iterations": k, "solutions_per_s": rate, "mean_error_cm": 100 * float(res.error.mean()),
+        rate, cpu_rate = n_targets / statistics.median(walls[k]), n_targets / statistics.median(cpu[k])
+        refined.append({"iterations": k, "solutions_per_s": rate,
+                        "mean_error_cm": 100 * float(res.error.mean()),
                         "max_error_cm": 100 * float(res.error.max()),
                         "within_1mm": float((res.error < 1e-3).double().mean()),
                         "fallbacks": int(res.fell_back.sum()), "speedup_vs_jacobian": rate / jac_rate,
+                        "cpu_solutions_per_s": cpu_rate, "cpu_speedup_vs_jacobian": cpu_rate / jac_cpu_rate,
                         "default": k == REFINE_ITERATIONS})
     return {"net_solutions_per_s": net_rate, "jacobian_solutions_per_s": jac_rate,
+            "jacobian_cpu_solutions_per_s": jac_cpu_rate,
             "speedup": net_rate / jac_rate, "net_mean_error_cm": 100 * float(net_err.mean()),
             "net_max_error_cm": 100 * float(net_err.max()),
             "net_within_1mm": float((net_err < 1e-3).double().mean()),

@@ -26,6 +26,7 @@ import numpy as np
 import torch
 from torch import Tensor, nn
 
+from ._extras import require_extra
 from .baselines.jacobian_ik import REFINE_ITERATIONS, RefineResult, refine_ik
 from .core.checkpoint import CheckpointError, check_network_io, inference_network, read_checkpoint
 from .tasks.ik import reach_errors
@@ -142,6 +143,8 @@ class RefinedIK:
         if iterations < 0 or not tolerance > 0 or fallback_retries < 1 or fallback_iterations < 1:
             raise ValueError(f"iterations must be >= 0 (got {iterations}), tolerance > 0 (got {tolerance}), "
                              "fallback_retries and fallback_iterations >= 1")
+        require_extra("pytorch_kinematics", "paper", "Jacobian refinement")
+        chain.pk_chain(torch.float32)  # import and build the solver's chain here, not in the first call
         self.net, self.chain = net.eval(), chain
         self.iterations, self.tolerance, self.fallback = iterations, tolerance, fallback
         self.fallback_retries, self.fallback_iterations = fallback_retries, fallback_iterations

@@ -36,7 +36,7 @@ from ..tasks.kinematics import KinematicChain
 __all__ = ["JacobianResult", "RefineResult", "jacobian_ik", "refine_ik", "REFINE_ITERATIONS"]
 
 DAMPING = 1e-6  # lambda^2 of the damped least-squares step (see the module docstring)
-REFINE_ITERATIONS = 5  # refine_ik's default K (docs/kinematics.md, "Fast and exact IK": the measurement)
+REFINE_ITERATIONS = 20  # refine_ik's default K (docs/kinematics.md, "Fast and exact IK": the measurement)
 
 
 @dataclass
@@ -110,7 +110,8 @@ class RefineResult:
 
 def _errors(chain: KinematicChain, q: Tensor, x: Tensor) -> Tensor:
     """``||FK(q) - x||: [M]`` (metres, float64) for ``q: [M, D]``, ``x: [M, 3]``."""
-    return (chain.fk(q.double()) - x.double()).norm(dim=-1)
+    err: Tensor = (chain.fk(q.double()) - x.double()).norm(dim=-1)
+    return err
 
 
 def _check_refine(chain: KinematicChain, targets: Tensor, q0: Tensor, iterations: int, tolerance: float,
@@ -130,8 +131,8 @@ def _check_refine(chain: KinematicChain, targets: Tensor, q0: Tensor, iterations
 
 def refine_ik(chain: KinematicChain, targets: Tensor, q0: Tensor, iterations: int = REFINE_ITERATIONS,
               tolerance: float = 1e-3, fallback: bool = True, fallback_retries: int = 4,
-              fallback_iterations: int = 50, fallback_limit_iterations: int = 10, seed: int = 0,
-              damping: float = DAMPING, chunk: int = 10_000) -> RefineResult:
+              fallback_iterations: int = 50, fallback_limit_iterations: int = 2, seed: int = 0,
+              damping: float = DAMPING, chunk: int = 2048) -> RefineResult:
     """``iterations`` Jacobian steps from one start per target, ``q0: [M, D]`` (clamped into the
     limits first), for ``targets: [M, 3]`` (metres, position only), ``chunk`` targets per solve;
     targets left outside ``tolerance`` get :func:`jacobian_ik` (``fallback_retries`` starts,
