@@ -139,9 +139,11 @@ def _ik(what: str, args: list[str]) -> int:
     p.add_argument("--out", default=None, help="write the solutions as CSV here instead of printing them")
     p.add_argument("--refine", action="store_true",
                    help="exact IK: the network's answer starts Jacobian steps; targets still outside "
-                        "--tolerance fall back to multi-start Jacobian IK (CSV columns within_tolerance, fell_back)")
+                        "--tolerance fall back to multi-start Jacobian IK (CSV columns within_tolerance, "
+                        "fell_back)")
     p.add_argument("--iterations", type=int, default=None,
-                   help=f"with --refine: Jacobian iterations from the network's answer (default {REFINE_ITERATIONS})")
+                   help=f"with --refine: Jacobian iterations from the network's answer "
+                        f"(default {REFINE_ITERATIONS})")
     p.add_argument("--tolerance", type=float, default=1e-3, help="with --refine: metres (default 1 mm)")
     p.add_argument("--no-fallback", action="store_true",
                    help="with --refine: no multi-start fallback (bounded time); misses are only flagged")
@@ -172,7 +174,8 @@ def _ik(what: str, args: list[str]) -> int:
         print(f"{len(err)} targets, {iterations} Jacobian iterations from the network: mean FK error "
               f"{1e3 * float(err.mean()):.4f} mm, max {1e3 * float(err.max()):.4f} mm, "
               f"{int(res.fell_back.sum())} fell back to multi-start Jacobian IK, {missed} not within "
-              f"{1e3 * ns.tolerance:g} mm (out of reach or missed; within_tolerance=0){written}", file=sys.stderr)
+              f"{1e3 * ns.tolerance:g} mm (out of reach or missed; within_tolerance=0){written}",
+              file=sys.stderr)
         return 0
     far = int((err > 0.01).sum())
     print(f"{len(err)} targets: mean FK error {100 * float(err.mean()):.3f} cm, "
@@ -182,6 +185,10 @@ def _ik(what: str, args: list[str]) -> int:
 
 
 def _bench(what: str, args: list[str]) -> int:
+    if what == "critic":
+        from .bench_critic import main as bench_critic
+
+        return bench_critic(args)
     if what == "pendulum":
         return _bench_pendulum(args)
     from .bench import bench_ik, bench_step
@@ -193,7 +200,8 @@ def _bench(what: str, args: list[str]) -> int:
         p.add_argument("--n-targets", type=int, default=10_000)
         p.add_argument("--repeats", type=int, default=5)
         p.add_argument("--refine-iterations", default="1,2,5,10",
-                       help="comma-separated K: rows of the network-seeded Jacobian refinement (and the default K)")
+                       help="comma-separated K: rows of the network-seeded Jacobian refinement "
+                            "(and the default K)")
         _kinematics_args(p)
         ik_ns = p.parse_args(args)
         if ik_ns.n_targets < 1 or ik_ns.repeats < 1:
@@ -363,8 +371,9 @@ def _parser() -> argparse.ArgumentParser:
     rep = sub.add_parser("reproduce", help=f"reproduce a table of the paper: {', '.join(EXPERIMENTS)}",
                          add_help=False)
     rep.add_argument("experiment", nargs="?", choices=sorted(EXPERIMENTS))
-    bench = sub.add_parser("bench", help="performance benchmarks: step | ik | pendulum", add_help=False)
-    bench.add_argument("what", choices=["step", "ik", "pendulum"])
+    bench = sub.add_parser("bench", help="performance benchmarks: step | ik | pendulum | critic",
+                           add_help=False)
+    bench.add_argument("what", choices=["step", "ik", "pendulum", "critic"])
     ev = sub.add_parser("eval", help="score a saved policy: pendulum", add_help=False)
     ev.add_argument("what", choices=["pendulum"])
     ik_cmd = sub.add_parser("ik", help="use a trained IK network: solve", add_help=False)
