@@ -26,6 +26,7 @@ EXPERIMENTS: dict[str, tuple[str, str, str]] = {
     "ik": ("ik", "IKConfig", "paper Table 3: Sawyer inverse kinematics"),
     "pendulum": ("pendulum", "PendulumConfig", "paper Tables 4-5: inverted pendulum (Pendulum-v1)"),
     "drum": ("drum", "DrumExperimentConfig", "paper Table 6: robotic drum strikes"),
+    "reacher": ("reacher", "ReacherConfig", "beyond the paper: the pendulum's protocol on MuJoCo Reacher-v5"),
 }
 
 
