@@ -40,14 +40,24 @@ from .bench import time_ms
 from .core.trainer import CollaborativeTrainer
 from .nets import mlp
 
-__all__ = ["SleepCritic", "bench_critic", "main", "EXTRA_BENCHES", "ExtraBench"]
+__all__ = ["SleepCritic", "bench_critic", "main", "mujoco_physics", "EXTRA_BENCHES", "ExtraBench"]
 
 N, B, IN, OUT = 3, 256, 3, 25  # networks, batch, input and output widths of the small task
 ExtraBench = Callable[[tuple[int, ...]], dict[str, Any]]
 """``fn(actors) -> dict``: a further row of ``cntrain bench critic`` (under ``extra``), measured on
 in process and on each number of Ray actors listed."""
-EXTRA_BENCHES: list[ExtraBench] = []
-"""The further benchmarks ``cntrain bench critic`` runs (none yet; the MuJoCo critic adds its own)."""
+
+
+def mujoco_physics(actors: tuple[int, ...]) -> dict[str, Any]:
+    """The MuJoCo critic's physics steps per second in process, 1 and 2 threads, against gymnasium
+    stepping ``Reacher-v5`` (:func:`cntrain.tasks.mujoco.bench_physics`; ``actors`` unused)."""
+    from .tasks.mujoco import bench_physics
+
+    return dict(bench_physics())
+
+
+EXTRA_BENCHES: list[ExtraBench] = [mujoco_physics]
+"""The further benchmarks ``cntrain bench critic`` runs where their extra is installed (``mujoco``)."""
 
 
 class SleepCritic:
@@ -188,7 +198,12 @@ def main(args: Sequence[str]) -> int:
     p.add_argument("--naive", action="store_true",
                    help="also time the naive split (x per row, one ray.get over np.array_split chunks)")
     p.add_argument("--address", default=None, help="Ray cluster to join (default: start Ray here)")
+    p.add_argument("--no-mujoco", action="store_true",
+                   help="skip the MuJoCo critic's physics steps/s (run where cntrain[mujoco] is installed)")
     ns = p.parse_args(list(args))
+    import importlib.util
+
+    extra = [] if ns.no_mujoco or importlib.util.find_spec("mujoco") is None else EXTRA_BENCHES
     print(json.dumps(bench_critic(ns.kind, ns.us_per_row, ns.latency_ms, tuple(ns.actors), ns.repeats,
-                                  naive=ns.naive, extra=EXTRA_BENCHES, address=ns.address), indent=2))
+                                  naive=ns.naive, extra=extra, address=ns.address), indent=2))
     return 0
