@@ -121,7 +121,7 @@ def test_pendulum_compare_reports_returns_and_the_combination(tmp_path: Path) ->
                  "--points", "4", "--n-val", "40", "--out", str(out), "--quiet"])
     assert code == 0
     res = json.loads((out / "results.json").read_text())
-    assert res["higher_is_better"] is True and res["best_peer"] == "snes"
+    assert res["higher_is_better"] is True
     for name, row in res["rows"].items():
         assert -2000 < row["final"]["mean"] < 0, name  # a 200-step episode return
         assert all(v < 0 for _, v in row["curve"]), name
@@ -129,6 +129,9 @@ def test_pendulum_compare_reports_returns_and_the_combination(tmp_path: Path) ->
     evals = [p[0] for p in combo["curve"]]
     assert evals == sorted(evals) and 0 < combo["evals"] <= budget
     assert combo["info"]["cnt_evals"] == budget // 2  # CNT's half: 8 steps of 3 x 256
+    half = [p for p in combo["curve"] if p[0] <= budget // 2]  # CNT's points, then the ES half's start
+    assert half[-1][0] == half[-2][0] == budget // 2
+    assert half[-1][1] == pytest.approx(max(v for _, v in half[:-1]), rel=1e-6)  # SNES starts at CNT's best
     assert "higher is better" in (out / "table.md").read_text()
 
 

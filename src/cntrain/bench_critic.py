@@ -122,6 +122,7 @@ def bench_critic(
         raise ValueError(f"--kind must be 'rows' or 'latency', got {kind!r}")
     if not actors or min(actors) < 1 or repeats < 1:
         raise ValueError("--actors must list integers >= 1 and --repeats be >= 1")
+    actors = tuple(sorted(set(actors)))  # one critic per count (a repeated count would leak one)
     if (us_per_row if kind == "rows" else latency_ms) < 0:
         raise ValueError("--us-per-row and --latency-ms must be >= 0")
     import functools

@@ -348,7 +348,7 @@ class RayCritic:
         self._closed = True
         _OPEN.discard(id(self))
         for h in self._handles:
-            if h is not None:
+            if h is not None and self._ray.is_initialized():  # Ray may have been shut down outside
                 self._ray.kill(h, no_restart=True)
         self._handles = [None] * self.actors
         if _STARTED and not _OPEN and self._ray.is_initialized():

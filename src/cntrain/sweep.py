@@ -88,7 +88,6 @@ def run_on_ray(experiment: str, trials: list[Trial], out: Path, concurrency: int
                log: Any) -> dict[str, str]:
     """Run ``trials`` as Ray Tune trials (a local Ray of ``concurrency`` CPUs, one CPU and one thread
     per trial); returns trial name -> one-line error for those that failed."""
-    tmp = tempfile.mkdtemp(prefix="cntrain-ray-")  # short: Ray's socket paths must fit 107 bytes
     with _env(OMP_NUM_THREADS="1", MKL_NUM_THREADS="1", RAY_CHDIR_TO_TRIAL_DIR="0",
               RAY_USAGE_STATS_ENABLED="0", RAY_AIR_NEW_OUTPUT="0", TUNE_DISABLE_AUTO_CALLBACK_LOGGERS="1"):
         ray = require_extra("ray", "ray", "cntrain sweep")
@@ -107,9 +106,10 @@ def run_on_ray(experiment: str, trials: list[Trial], out: Path, concurrency: int
         def trainable(config: dict[str, Any]) -> None:
             tune.report(run_trial(experiment, configs[config["trial"]]))
 
-        ray.init(address="local", num_cpus=concurrency, include_dashboard=False, _temp_dir=tmp,
-                 log_to_driver=False, logging_level="ERROR")  # a new local Ray, even with RAY_ADDRESS set
+        tmp = tempfile.mkdtemp(prefix="cntrain-ray-")  # short: Ray's socket paths must fit 107 bytes
         try:
+            ray.init(address="local", num_cpus=concurrency, include_dashboard=False, _temp_dir=tmp,
+                     log_to_driver=False, logging_level="ERROR")  # a new local Ray, even with RAY_ADDRESS set
             run_config = tune.RunConfig(storage_path=str((out / "ray").absolute()), verbose=0,
                                         name=time.strftime("tune-%Y%m%d-%H%M%S"), callbacks=[_Log()],
                                         failure_config=tune.FailureConfig(max_failures=0))
@@ -145,7 +145,8 @@ def main(argv: list[str]) -> int:
     exp = load_experiment(ns.experiment)
     if ns.seeds < 1:
         raise ValueError(f"--seeds must be >= 1, got {ns.seeds}")
-    concurrency = ns.concurrency or len(os.sched_getaffinity(0))
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+    concurrency = cores if ns.concurrency is None else ns.concurrency
     if concurrency < 1:
         raise ValueError(f"--concurrency must be >= 1, got {concurrency}")
     out: Path = ns.out or Path(f"runs/sweep-{ns.experiment}")
