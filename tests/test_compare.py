@@ -145,3 +145,32 @@ def test_drum_compare_runs_end_to_end(tmp_path: Path) -> None:
     assert list(res["rows"]) == ["cnt", "snes"]  # the drum's critic is not differentiable: no oracle
     assert res["higher_is_better"] is True
     assert all(0 <= r["final"]["mean"] <= 1 for r in res["rows"].values())  # a cosine similarity
+
+
+def test_sb3_rows_count_environment_steps_and_have_no_curve(tmp_path: Path,
+                                                            monkeypatch: pytest.MonkeyPatch) -> None:
+    import numpy as np
+
+    from cntrain.baselines import sb3
+
+    pytest.importorskip("gymnasium")
+    trained: list[int] = []
+
+    def fake_train(algo: str, seed: int = 0, **kw: object) -> tuple[object, float]:
+        trained.append(seed)
+        return object(), 1.5
+
+    def zero_torque(model: object) -> object:  # a stand-in agent: always 0 N m
+        return lambda obs, t: np.zeros((len(obs), 1))
+
+    monkeypatch.setattr(sb3, "train_sb3", fake_train)
+    monkeypatch.setattr(sb3, "sb3_planner", zero_torque)
+    out = tmp_path / "sb3"
+    assert main(["pendulum", "--methods", "td3", "--seeds", "2", "--points", "2", "--n-val", "10",
+                 "--out", str(out), "--quiet"]) == 0
+    assert trained == [0, 1]
+    row = json.loads((out / "results.json").read_text())["rows"]["td3"]
+    assert row["evals"] == sb3.ZOO["td3"]["n_timesteps"] and row["info"]["env_steps"] == row["evals"]
+    assert row["curve"] == [] and row["wall_s"] == 1.5
+    assert -2000 < row["final"]["mean"] < -500  # hanging down with no torque: a poor return
+    assert "env steps" in (out / "table.md").read_text()

@@ -141,7 +141,10 @@ def plot(path: Path, rows: Mapping[str, dict[str, Any]], x: str, title: str, yla
     ax.set_ylabel(ylabel)
     ax.set_title(title)
     ax.grid(alpha=0.3)
-    ax.legend(fontsize=8)
+    if ax.lines:
+        ax.legend(fontsize=8)
+    else:  # only rows without a validation curve (SB3)
+        ax.text(0.5, 0.5, "no validation curves", ha="center", va="center", transform=ax.transAxes)
     fig.tight_layout()
     fig.savefig(path)
     plt.close(fig)

@@ -100,3 +100,16 @@ def test_bad_input_fails_before_work(kwargs: dict, msg: str) -> None:
     args = {"chain": SAWYER, "targets": torch.zeros(3, 3), "q0": torch.zeros(3, 7), **kwargs}
     with pytest.raises(ValueError, match=msg):
         refine_ik(**args)
+
+
+def test_per_target_starts_in_chunks_equal_a_loop_of_single_targets() -> None:
+    # the batched per-target start (initial_config [M, 1, D]) against the plain loop: each target
+    # refined alone from its own start; and the same answers whatever the chunk size
+    x, q0 = _noisy_seeds(SAWYER, 20, 0.05, seed=3)
+    batched = refine_ik(SAWYER, x, q0, iterations=5, fallback=False, chunk=7)  # 3 chunks: 7, 7, 6
+    whole = refine_ik(SAWYER, x, q0, iterations=5, fallback=False, chunk=2048)
+    assert torch.allclose(batched.q, whole.q, atol=1e-5) and torch.equal(batched.converged, whole.converged)
+    for i in range(20):
+        one = refine_ik(SAWYER, x[i : i + 1], q0[i : i + 1], iterations=5, fallback=False)
+        assert torch.allclose(one.q[0], batched.q[i], atol=1e-5), i
+        assert bool(one.converged[0]) == bool(batched.converged[i]), i
