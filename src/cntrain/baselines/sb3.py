@@ -64,21 +64,26 @@ def train_sb3(
     steps: int | None = None,
     save: Path | None = None,
     callback: tuple[int, Callable[[BaseAlgorithm, int], bool]] | None = None,
+    env_id: str = "Pendulum-v1",
+    hyperparameters: dict[str, Any] | None = None,
 ) -> tuple[BaseAlgorithm, float]:
-    """Train ``algo`` on ``Pendulum-v1`` with the zoo hyperparameters; returns (model, wall s).
+    """Train ``algo`` on ``env_id`` with ``hyperparameters`` (default: the zoo's for
+    ``Pendulum-v1``, :data:`ZOO`); returns (model, wall s).
 
-    ``steps`` overrides the zoo's 20,000.  ``callback = (every, fn)`` runs ``fn(model,
+    ``steps`` overrides the hyperparameters' ``n_timesteps``; ``noise_std`` among them is Gaussian
+    action noise on every action dimension.  ``callback = (every, fn)`` runs ``fn(model,
     steps)`` during training (its own time is included in the wall time; the caller
     subtracts it when it matters) and stops training when ``fn`` returns True."""
     if algo not in ALGOS:
         raise ValueError(f"unknown SB3 algorithm {algo!r}; choose from {sorted(ALGOS)}")
-    hp = dict(ZOO[algo])
+    hp = dict(ZOO[algo] if hyperparameters is None else hyperparameters)
     total = int(steps if steps is not None else hp.pop("n_timesteps"))
     hp.pop("n_timesteps", None)
-    env = gym.make("Pendulum-v1")
+    env = gym.make(env_id)
     noise_std = hp.pop("noise_std", None)
     if noise_std is not None:
-        hp["action_noise"] = NormalActionNoise(np.zeros(1), noise_std * np.ones(1))
+        dims = int(np.prod(env.action_space.shape or (1,)))
+        hp["action_noise"] = NormalActionNoise(np.zeros(dims), noise_std * np.ones(dims))
     model = ALGOS[algo]("MlpPolicy", env, seed=seed, verbose=0, device="cpu", **hp)
     start = time.perf_counter()
     model.learn(total_timesteps=total, callback=_Every(*callback) if callback else None)

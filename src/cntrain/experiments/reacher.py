@@ -188,18 +188,10 @@ def train_sb3(cfg: ReacherConfig, algo: Literal["sac", "td3"], critic: mjc.Mujoc
               val_states: np.ndarray) -> tuple[Any, float, tuple[list[float], list[float], list[float]]]:
     """SAC or TD3 on ``Reacher-v5`` (:data:`SB3_HYPERPARAMS`); returns (model, training wall s without
     the curve's evaluations, curve (env steps, wall s, mean simulated validation return))."""
-    gym = require_extra("gymnasium", "mujoco", "cntrain reproduce reacher")
-    from stable_baselines3.common.noise import NormalActionNoise
+    require_extra("gymnasium", "mujoco", "cntrain reproduce reacher")
+    from ..baselines import sb3
 
-    from ..baselines.sb3 import ALGOS, _Every
-
-    hp = dict(SB3_HYPERPARAMS[algo])
-    noise = hp.pop("noise_std", None)
-    env = gym.make(reacher.ENV_ID)
-    if noise is not None:
-        hp["action_noise"] = NormalActionNoise(np.zeros(2), noise * np.ones(2))
-    hp["learning_starts"] = cfg.sb3_learning_starts
-    model = ALGOS[algo]("MlpPolicy", env, seed=cfg.seed, verbose=0, device="cpu", **hp)
+    hp = {**SB3_HYPERPARAMS[algo], "learning_starts": cfg.sb3_learning_starts}
     curve: tuple[list[float], list[float], list[float]] = ([], [], [])
     spent = [0.0]  # seconds inside the curve's evaluations
     start = time.perf_counter()
@@ -214,10 +206,9 @@ def train_sb3(cfg: ReacherConfig, algo: Literal["sac", "td3"], critic: mjc.Mujoc
         return False
 
     every = max(1, cfg.sb3_steps // SB3_CURVE_POINTS)
-    model.learn(total_timesteps=cfg.sb3_steps, callback=_Every(every, evaluate))
-    wall = time.perf_counter() - start - spent[0]
-    model.save(cfg.out / "checkpoints" / f"{algo}.zip")
-    env.close()
+    model, wall = sb3.train_sb3(algo, cfg.seed, cfg.sb3_steps, save=cfg.out / "checkpoints" / f"{algo}.zip",
+                                callback=(every, evaluate), env_id=reacher.ENV_ID, hyperparameters=hp)
+    wall -= spent[0]
     return model, wall, curve
 
 
