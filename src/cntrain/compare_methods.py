@@ -109,12 +109,12 @@ def train_oracle(ct: CompareTask, budget: int, seed: int, x_val: Tensor, points:
     counted, gen = CountedCritic(ct.task.critic), torch.Generator().manual_seed(seed)
     tracker = Tracker(lambda m: ct.val_error(m, x_val), budget, points)
     tracker.measure(0, net)
-    schedule = ct.recipe.get("lr_schedule", "cosine")
-    chunked = ct.schedule(steps, max(1, steps // points)) if ct.schedule is not None else None  # CNT's too
+    schedule, lr_final = ct.recipe.get("lr_schedule", "cosine"), ct.recipe["lr_final"]
+    lr_of: Callable[[int], float] = (ct.schedule(steps, max(1, steps // points)) if ct.schedule is not None
+                                     else lambda step: lr_at(step, steps, lr, schedule, lr_final, 0))  # CNT's
     for step in range(steps):
         for group in opt.param_groups:
-            group["lr"] = (chunked(step) if chunked is not None
-                           else lr_at(step, steps, lr, schedule, ct.recipe["lr_final"], 0))
+            group["lr"] = lr_of(step)
         x = ct.task.sample(batch, gen)
         loss = -counted(x, net(x).unsqueeze(0)).mean()
         opt.zero_grad(set_to_none=True)

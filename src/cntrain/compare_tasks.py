@@ -18,6 +18,7 @@ from typing import Any
 import torch
 from torch import Tensor, nn
 
+from .compare_core import val_error
 from .nets import mlp
 from .tasks.base import Task
 
@@ -69,8 +70,6 @@ class CompareTask:
         """Validation error of one network, lower is better (:attr:`val_score` or the critic)."""
         if self.val_score is not None:
             return self.scale * -float(self.val_score(x_val)([net])[0])
-        from .compare_core import val_error
-
         return val_error(self.task.critic, net, x_val, self.scale)
 
     def test_error(self, net: nn.Module) -> float:
