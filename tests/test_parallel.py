@@ -8,11 +8,15 @@ from __future__ import annotations
 import functools
 import logging
 import os
+import signal
+import subprocess
 import sys
+import textwrap
 import threading
 import time
 from collections.abc import Iterator
 from pathlib import Path
+from typing import Literal
 
 import pytest
 import torch
@@ -69,19 +73,36 @@ def local_ray() -> Iterator[None]:
     ray.shutdown()
 
 
-@pytest.fixture(scope="module")
-def three(local_ray: None) -> Iterator[RayCritic]:
-    with RayCritic(RowCritic, actors=3, chunks_per_actor=2) as critic:
+def _three(transport: Literal["socket", "ray"]) -> Iterator[RayCritic]:
+    with RayCritic(RowCritic, actors=3, chunks_per_actor=2, transport=transport) as critic:
+        assert critic.transport == transport
         yield critic
     assert critic._handles == [None] * 3  # the with block ended the actors
     with pytest.raises(RuntimeError, match="RayCritic is closed"):
         critic(torch.zeros(1, 1), torch.zeros(2, 1, 1))
 
 
+@pytest.fixture(scope="module")
+def three(local_ray: None) -> Iterator[RayCritic]:
+    """Rows over sockets (the default)."""
+    yield from _three("socket")
+
+
+@pytest.fixture(scope="module")
+def three_ray(local_ray: None) -> Iterator[RayCritic]:
+    """Rows as Ray actor calls."""
+    yield from _three("ray")
+
+
+BOTH = pytest.mark.parametrize("transport", ["three", "three_ray"])
+
+
+@BOTH
 @pytest.mark.parametrize("shape", [(3, 257, 5), (5, 7, 2), (1, 2, 3), (1, 1, 4), (2, 3, 2, 2)])
 @pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
-def test_scores_equal_the_in_process_critic_bit_for_bit(three: RayCritic, shape: tuple[int, ...],
-                                                        dtype: torch.dtype) -> None:
+def test_scores_equal_the_in_process_critic_bit_for_bit(
+        transport: str, shape: tuple[int, ...], dtype: torch.dtype, request: pytest.FixtureRequest) -> None:
+    three = request.getfixturevalue(transport)
     g = torch.Generator().manual_seed(sum(shape))
     n, b, *out = shape  # (1, 2): fewer rows than actors; (1, 1): one row
     x = torch.randn(b, 3, 2, generator=g, dtype=dtype)  # inputs of any shape [B, *in]
@@ -100,17 +121,23 @@ def test_rows_come_back_in_order_from_every_actor(three: RayCritic) -> None:
     assert [a - c for a, c in zip(three.stats.by_actor, before, strict=True)] == [15, 15, 14]
 
 
-def test_each_chunk_gets_the_fewest_bytes(three: RayCritic) -> None:
+@BOTH
+def test_each_chunk_gets_the_fewest_bytes(transport: str, request: pytest.FixtureRequest) -> None:
+    three = request.getfixturevalue(transport)
     x, y = torch.randn(300, 100, dtype=torch.float64), torch.randn(12, 300, 2)  # x: 240 kB
     sent = three.stats.bytes_sent
-    assert torch.equal(three(x, y), score(x, y))  # 6 chunks of 600 rows: all of x, put once and shared
-    assert three.stats.bytes_sent - sent == x.numel() * 8 + y.numel() * 4
+    assert torch.equal(three(x, y), score(x, y))  # 6 chunks of 600 rows need all of x:
+    copies = 3 if three.transport == "socket" else 1  # once per actor, or put once and shared
+    assert three.stats.bytes_sent - sent == copies * x.numel() * 8 + y.numel() * 4
     sent = three.stats.bytes_sent
     assert torch.equal(three(x, y[:2]), score(x, y[:2]))  # 6 chunks of 100 rows: just their rows of x
     assert three.stats.bytes_sent - sent == 600 * 100 * 8 + 2 * 300 * 2 * 4
 
 
-def test_an_actor_killed_mid_call_is_restarted_and_its_chunks_retried(three: RayCritic) -> None:
+@BOTH
+def test_an_actor_killed_mid_call_is_restarted_and_its_chunks_retried(
+        transport: str, request: pytest.FixtureRequest) -> None:
+    three = request.getfixturevalue(transport)
     x, y = torch.randn(8, 2), torch.randn(3, 8, 2)
     x[:, 1] = SLEEP  # every chunk takes 0.5 s
     restarts, retries = three.stats.restarts, three.stats.retries
@@ -132,7 +159,10 @@ def test_a_critic_that_always_crashes_names_the_actor(three: RayCritic) -> None:
     assert torch.equal(three(x, y), score(x, y))  # the next call replaces the dead actor
 
 
-def test_a_raising_or_malformed_critic_is_named_and_not_retried(three: RayCritic) -> None:
+@BOTH
+def test_a_raising_or_malformed_critic_is_named_and_not_retried(transport: str,
+                                                                request: pytest.FixtureRequest) -> None:
+    three = request.getfixturevalue(transport)
     restarts = three.stats.restarts
     x = torch.zeros(4, 1)
     x[3] = RAISE  # rows 3, 7 and 11 of 12: chunks 1 (actor 0), 3 (actor 1) and 5 (actor 2)
@@ -144,6 +174,21 @@ def test_a_raising_or_malformed_critic_is_named_and_not_retried(three: RayCritic
                                           r"critic\(x \[2, \.\.\.\], y \[1, 2, \.\.\.\]\); expected"):
         three(x, torch.zeros(3, 4, 1))
     assert three.stats.restarts == restarts
+    x, y = torch.randn(4, 1), torch.randn(3, 4, 1)  # the other actors' unread scores do not leak
+    assert torch.equal(three(x, y), score(x, y)) and three.stats.restarts == restarts
+
+
+def test_a_call_interrupted_by_ctrl_c_leaves_the_next_one_right(three: RayCritic) -> None:
+    x, y = torch.randn(8, 2), torch.randn(3, 8, 2)
+    x[:, 1] = SLEEP  # every chunk takes 0.5 s: Ctrl-C arrives while the driver waits
+    restarts = three.stats.restarts
+    ctrl_c = threading.Timer(0.2, signal.pthread_kill, (threading.main_thread().ident, signal.SIGINT))
+    ctrl_c.start()
+    with pytest.raises(KeyboardInterrupt):
+        three(x, y)
+    ctrl_c.join()
+    x, y = torch.randn(8, 2), torch.randn(3, 8, 2)  # the interrupted call's scores are not taken
+    assert torch.equal(three(x, y), score(x, y)) and three.stats.restarts == restarts
 
 
 def test_training_with_ray_equals_training_in_process(three: RayCritic) -> None:
@@ -184,6 +229,8 @@ def test_bad_arguments_are_rejected_before_ray_starts() -> None:
         RayCritic(RowCritic(), actors=2)  # a critic, not a factory
     with pytest.raises(ValueError, match="chunks_per_actor must be an integer >= 1"):
         RayCritic(RowCritic, chunks_per_actor=0)
+    with pytest.raises(ValueError, match="transport must be 'auto', 'socket' or 'ray', got 'tcp'"):
+        RayCritic(RowCritic, transport="tcp")  # type: ignore[arg-type]
     with pytest.raises(ValueError, match="timeout_s must be a number of seconds > 0"):
         RayCritic(RowCritic, timeout_s=-1.0)
     with pytest.raises(ValueError, match="start_timeout_s must be a number of seconds > 0, got None"):
@@ -197,3 +244,21 @@ def test_a_missing_ray_names_the_extra(monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setitem(sys.modules, "ray", None)
     with pytest.raises(MissingExtraError, match=r"needs ray: pip install 'cntrain\[ray\]'"):
         RayCritic(RowCritic)
+
+
+@pytest.mark.slow  # a Ray of its own, started and ended by RayCritic (10-25 s here)
+def test_a_ray_critic_starts_ray_itself_and_its_close_ends_it() -> None:
+    code = textwrap.dedent("""
+        import functools, ray, torch
+        from cntrain.bench_critic import SleepCritic
+        from cntrain.parallel import RayCritic
+        assert not ray.is_initialized()
+        with RayCritic(functools.partial(SleepCritic, 0.0), actors=2) as critic:
+            assert ray.is_initialized() and critic.transport == "socket"
+            x, y = torch.randn(5, 3), torch.randn(3, 5, 25)
+            assert torch.equal(critic(x, y), SleepCritic(0.0)(x, y))
+        assert not ray.is_initialized()
+        print("ended")
+    """)
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0 and out.stdout.strip().endswith("ended"), out.stderr[-3000:]

@@ -57,6 +57,7 @@ def mujoco_physics(actors: tuple[int, ...]) -> dict[str, Any]:
 
 
 EXTRA_BENCHES: list[ExtraBench] = [mujoco_physics]
+_PREFIX = {"socket": "actors", "ray": "ray_calls"}  # row names per transport: actors_K, ray_calls_K
 """The further benchmarks ``cntrain bench critic`` runs where their extra is installed (``mujoco``)."""
 
 
@@ -116,6 +117,7 @@ def bench_critic(
     kind: Literal["rows", "latency"] = "rows", us_per_row: float = 100.0, latency_ms: float = 76.8,
     actors: Sequence[int] = (1, 2, 4), repeats: int = 5, naive: bool = False,
     extra: Sequence[ExtraBench] = (), address: str | None = None,
+    transports: Sequence[Literal["socket", "ray"]] = ("socket", "ray"),
 ) -> dict[str, Any]:
     """One JSON-able dict (see the module docstring); ``repeats`` rounds of 3 calls per configuration."""
     if kind not in ("rows", "latency"):
@@ -137,12 +139,13 @@ def bench_critic(
     x, y = torch.randn(B, IN, generator=g), torch.randn(N, B, OUT, generator=g)
     load = os.getloadavg()
     critics: dict[str, Callable[[Tensor, Tensor], Tensor]] = {"in_process": factory()}
-    remote: dict[int, RayCritic] = {}
+    remote: dict[str, RayCritic] = {}
     naive_actors: list[Any] = []
     try:
-        for k in actors:
-            remote[k] = RayCritic(factory, actors=k, address=address)
-        critics.update({f"actors_{k}": c for k, c in remote.items()})
+        for t in transports:
+            for k in actors:
+                remote[f"{_PREFIX[t]}_{k}"] = RayCritic(factory, actors=k, address=address, transport=t)
+        critics.update(remote)
         if naive:
             critics.update({f"naive_{k}": _naive(ray, factory(), k, naive_actors) for k in actors})
         expected = critics["in_process"](x, y)
@@ -159,18 +162,20 @@ def bench_critic(
                           max(1, repeats // 2), 1, calls=2)
         out: dict[str, Any] = {"kind": kind, **settings, "rows_per_call": N * B}
         for name in critics:
-            k = int(name.split("_")[1]) if name != "in_process" else 1
+            k = int(name.rsplit("_", 1)[1]) if name != "in_process" else 1
             row: dict[str, Any] = {"ms_per_call": ms[name], "rows_per_s": N * B / ms[name] * 1e3,
                                    "speedup": ms["in_process"] / ms[name],
                                    "cnt_steps_per_s": 1e3 / step_ms[name], "identical": identical[name]}
             if name != "in_process":  # what Ray adds to the ideal: a perfect split, or no gain at all
                 row["overhead_ms"] = ms[name] - ms["in_process"] / (k if kind == "rows" else 1)
-            if name.startswith("actors_"):
-                row["bytes_per_call"] = bytes_per_call[k]
-                row["driver_cpu_ms_per_call"] = cpu_ms[k]
+            if name in remote:
+                row["transport"] = remote[name].transport
+                row["bytes_per_call"] = bytes_per_call[name]
+                row["driver_cpu_ms_per_call"] = cpu_ms[name]
             out[name] = row
+        main_rows = _PREFIX[transports[0]]
         for k in actors:
-            out[f"speedup_{k}"] = out[f"actors_{k}"]["speedup"]
+            out[f"speedup_{k}"] = out[f"{main_rows}_{k}"]["speedup"]
         out["identical"] = all(identical.values())
         out["extra"] = {fn.__name__: fn(tuple(actors)) for fn in extra}
         out["load_average_1min"] = [round(load[0], 2), round(os.getloadavg()[0], 2)]  # before, after
@@ -199,12 +204,17 @@ def main(args: Sequence[str]) -> int:
     p.add_argument("--naive", action="store_true",
                    help="also time the naive split (x per row, one ray.get over np.array_split chunks)")
     p.add_argument("--address", default=None, help="Ray cluster to join (default: start Ray here)")
+    p.add_argument("--transport", choices=["socket", "ray", "both"], default="both",
+                   help="RayCritic's transport(s) to time: actors_K rows (socket), ray_calls_K rows (ray)")
     p.add_argument("--no-mujoco", action="store_true",
                    help="skip the MuJoCo critic's physics steps/s (run where cntrain[mujoco] is installed)")
     ns = p.parse_args(list(args))
     import importlib.util
 
     extra = [] if ns.no_mujoco or importlib.util.find_spec("mujoco") is None else EXTRA_BENCHES
+    transports: tuple[Literal["socket", "ray"], ...] = (("socket", "ray") if ns.transport == "both"
+                                                        else (ns.transport,))
     print(json.dumps(bench_critic(ns.kind, ns.us_per_row, ns.latency_ms, tuple(ns.actors), ns.repeats,
-                                  naive=ns.naive, extra=extra, address=ns.address), indent=2))
+                                  naive=ns.naive, extra=extra, address=ns.address, transports=transports),
+                     indent=2))
     return 0

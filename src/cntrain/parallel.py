@@ -16,21 +16,28 @@ a reward, an element-wise formula); a critic whose score of one row depends on t
 (a rank within the batch, a batch norm) cannot be split.  The trainer already asks critics not
 to assume N rows (``explore_samples``).
 
-Copies: arrays travel as numpy data, never as pickled tensors: a small one (under 100 kB) as one
-``bytes`` object, which Ray serialises several times faster than a small array, a large one
-through Ray's object store, where the actor reads it without a copy.  Each chunk carries only
-what it needs: its own rows of ``y`` and, when it is shorter than ``B``, just its rows of ``x``;
-longer chunks share all of ``x`` (``ray.put`` once per call when large).  The actor copies its
-chunk once (the critic may write into its arguments).  Each chunk is sent as soon as it is
-packed, every actor's first chunk first, so the first actor scores while the next chunk is
-packed and sent; ``chunks_per_actor > 1`` pipelines further (an actor scores one chunk while its
-next arrives), which pays off only where transfers are slow next to Ray's per-task cost.
+Transport: Ray starts, places, restarts and ends the actors, but by default (``transport="auto"``
+or ``"socket"``) the rows and scores of every call do not travel as Ray calls: each actor listens
+on a TCP port (loopback when it runs on the driver's node) and the driver keeps one connection
+to each (:mod:`cntrain._channel`: numpy data only, never pickles, and a per-critic token).  A Ray
+actor call costs milliseconds of scheduling and replies on a small machine; a socket round trip
+costs tens of microseconds (docs/scale.md measures both).  ``transport="ray"`` sends the chunks
+as Ray actor calls instead (small arrays as ``bytes``, large ones through the object store); a
+Ray Client driver (``ray://``) always does, and ``"auto"`` falls back to it when an actor's port
+cannot be reached.  Each chunk carries only what it needs: its own rows of ``y`` and, when it is
+shorter than ``B``, just its rows of ``x``; longer chunks need all of ``x``, sent once per call
+and actor (over Ray: ``ray.put`` once per call when large, and shared).  The actor copies its
+chunk once (the critic may write into its arguments).  Chunks are sent every actor's first one
+first, so the first actor scores while the next chunk is sent; ``chunks_per_actor > 1``
+pipelines further, which pays off only where transfers are slow next to the per-chunk cost.
 
 Faults: an actor that dies (a crash in the critic, ``ray.kill``, a lost node) or does not answer
 within ``timeout_s`` is replaced by a new one built with ``factory()``, and its chunks are scored
 again once; a second failure raises :class:`~cntrain.CriticError` naming the actor and the rows.
 A critic that raises an exception is not retried (it is user code, deterministic): the error
-names the actor and the exception.  No row is lost or reordered.
+names the actor and the exception.  No row is lost or reordered.  A call cut short (an error,
+Ctrl-C) leaves no stale score behind: replies carry their call's number, and the next call opens
+fresh connections.
 
 Ray is started on this machine on the first ``RayCritic`` unless it is already initialised
 (``ray.init`` with no dashboard, quiet logging and worker processes at the driver's priority
@@ -44,15 +51,17 @@ import inspect
 import logging
 import math
 import os
+import secrets
 import socket
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 import torch
 from torch import Tensor
 
+from ._channel import TOKEN_BYTES, CriticRaised, Link, LinkDead, serve
 from ._extras import require_extra
 from .core.critic import CriticError, critic_name
 
@@ -65,26 +74,37 @@ CriticFactory = Callable[[], Callable[[Tensor, Tensor], Tensor]]
 
 _OPEN: set[int] = set()  # ids of the RayCritics not closed yet
 _STARTED: list[bool] = []  # [True] while Ray runs because a RayCritic started it
+Transport = Literal["auto", "socket", "ray"]
 PUT_BYTES = 100 * 1024  # x at least this large is ray.put once (Ray inlines smaller task arguments)
 
 
 class _Scorer:
-    """The Ray actor: one critic built by ``factory()``, scoring chunks of flattened rows."""
+    """The Ray actor: one critic built by ``factory()``, scoring chunks of flattened rows, sent
+    as Ray calls (:meth:`score`) or, given a ``token``, over a socket it listens on
+    (:mod:`cntrain._channel`)."""
 
-    def __init__(self, factory: CriticFactory) -> None:
+    def __init__(self, factory: CriticFactory, token: bytes | None = None, driver_ip: str = "") -> None:
         self.critic = factory()
         if not callable(self.critic):
             raise TypeError(f"the critic factory returned {type(self.critic).__name__}, not a critic")
+        self.address: tuple[str, int] | None = None
+        if token is not None:  # on the driver's node: loopback only; elsewhere the node's address
+            ip = _node_ip()
+            host = "127.0.0.1" if ip == driver_ip else ip
+            self.address = (host, serve(self.score_rows, token, host))
 
-    def where(self) -> str:
-        """``pid P on HOST``, for error messages."""
-        return f"pid {os.getpid()} on {socket.gethostname()}"
+    def where(self) -> tuple[str, tuple[str, int] | None]:
+        """``pid P on HOST`` (for error messages) and the socket's (host, port), if it listens."""
+        return f"pid {os.getpid()} on {socket.gethostname()}", self.address
 
     def score(self, x_wire: Wire, offset: int, y_wire: Wire) -> Wire:
+        """:meth:`score_rows` as a Ray call."""
+        return _wire(self.score_rows(_unwire(x_wire), offset, _unwire(y_wire)))
+
+    def score_rows(self, x: np.ndarray, offset: int, y: np.ndarray) -> np.ndarray:
         """One chunk of R rows: ``y: [R, *out]``, their inputs ``x[(offset + r) % len(x)]`` for
         ``r < R`` (``x: [M, *in]``, all of it or just the chunk's rows) -> scores ``[R]`` from
         ``critic(x_rows: [R, *in], y: [1, R, *out])``."""
-        x, y = _unwire(x_wire), _unwire(y_wire)
         rows = (offset + np.arange(len(y))) % len(x)
         xt = torch.from_numpy(x[rows])  # fancy indexing copies: writable, the critic's own
         yt = torch.from_numpy(np.array(y)).unsqueeze(0)  # [1, R, *out], a writable copy
@@ -95,7 +115,13 @@ class _Scorer:
             r = len(y)
             raise CriticError(f"critic {critic_name(self.critic)!r} returned {what} for a chunk called as "
                               f"critic(x [{r}, ...], y [1, {r}, ...]); expected float scores [1, {r}]")
-        return _wire(np.ascontiguousarray(s.detach().cpu().numpy().reshape(-1)))
+        return np.ascontiguousarray(s.detach().cpu().numpy().reshape(-1))
+
+
+def _node_ip() -> str:
+    import ray
+
+    return str(ray.util.get_node_ip_address())
 
 
 @dataclass
@@ -106,6 +132,7 @@ class _Chunk:
     piece: int  # its rank within the actor's share
     generation: int = 0  # the actor generation it was sent to
     retried: bool = False
+    dead: str = ""  # transport "socket": why sending it failed
     ref: Any = None
     args: tuple[Any, int, Any] = (None, 0, None)  # what score() gets (kept for a retry)
     nbytes: int = 0  # of args, as sent
@@ -176,8 +203,11 @@ class RayCritic:
         actors: number of actors (>= 1); a call with fewer rows uses only as many.
         address: Ray cluster to join (``"auto"``, ``"ray://host:10001"``); None starts Ray on
             this machine.  Used only when Ray is not initialised yet.
+        transport: how rows and scores travel: ``"socket"``, a TCP connection from the driver to
+            each actor (loopback on the driver's node), ``"ray"``, Ray actor calls, or ``"auto"``:
+            the socket unless the driver is a Ray Client (``ray://``) or cannot reach an actor.
         chunks_per_actor: chunks each actor gets per call (>= 1); more pipelines transfer with
-            scoring at Ray's per-task cost.
+            scoring at the transport's per-chunk cost.
         timeout_s: a chunk not scored within this many seconds counts as a dead actor (None: wait).
         start_timeout_s: seconds the actors may take to start (factory included).
         actor_options: passed to Ray's ``.options()`` (``num_cpus``, ``resources``, ``runtime_env``).
@@ -185,10 +215,12 @@ class RayCritic:
     """
 
     def __init__(self, factory: CriticFactory, actors: int = 4, *, address: str | None = None,
-                 chunks_per_actor: int = 1, timeout_s: float | None = None, start_timeout_s: float = 120.0,
-                 actor_options: dict[str, Any] | None = None,
+                 transport: Transport = "auto", chunks_per_actor: int = 1, timeout_s: float | None = None,
+                 start_timeout_s: float = 120.0, actor_options: dict[str, Any] | None = None,
                  init_options: dict[str, Any] | None = None) -> None:
         _check_args(factory, actors, chunks_per_actor, timeout_s, start_timeout_s)
+        if transport not in ("auto", "socket", "ray"):
+            raise ValueError(f"RayCritic: transport must be 'auto', 'socket' or 'ray', got {transport!r}")
         ray = require_extra("ray", "ray", "cntrain.parallel.RayCritic")
         try:
             ray.cloudpickle.dumps(factory)
@@ -208,10 +240,22 @@ class RayCritic:
                 opts["address"] = address
             ray.init(**{**opts, **(init_options or {})})
             _STARTED.append(True)
+        client = ray.util.client.ray.is_connected()  # a Ray Client driver cannot reach the actors' ports
+        if transport == "socket" and client:
+            raise ValueError("RayCritic: transport='socket' needs the driver inside the cluster; a Ray "
+                             "Client (address='ray://...') reaches the actors only through Ray: use "
+                             "transport='ray'")
+        self.transport: Literal["socket", "ray"] = "ray" if transport == "ray" or client else "socket"
+        self._auto = transport == "auto"
+        self._token = secrets.token_bytes(TOKEN_BYTES)
         self._remote = ray.remote(_Scorer).options(**(actor_options or {}))
         self._handles: list[Any] = [None] * actors
+        self._links: list[Link | None] = [None] * actors
+        self._addresses: list[tuple[str, int] | None] = [None] * actors
         self._where: list[str] = ["not started"] * actors
         self._generation = [0] * actors
+        self._calls = 0
+        self._fresh_links = False  # True after an interrupted call: reconnect before the next one
         self.stats = _Stats(by_actor=[0] * actors)
         self._closed = False
         _OPEN.add(id(self))
@@ -226,25 +270,67 @@ class RayCritic:
         return f"RayCritic actor {i} of {self.actors} ({self._where[i]})"
 
     def _start(self, which: list[int]) -> None:
-        """(Re)build the actors ``which`` and wait until each has built its critic."""
+        """(Re)build the actors ``which``, wait until each has built its critic, and connect."""
         ray = self._ray
+        token = self._token if self.transport == "socket" else None
         for i in which:
-            self._handles[i] = self._remote.remote(self.factory)
+            self._handles[i] = self._remote.remote(self.factory, token, _node_ip())
             self._generation[i] += 1
         for i in which:
             try:
-                self._where[i] = ray.get(self._handles[i].where.remote(), timeout=self.start_timeout_s)
+                self._where[i], self._addresses[i] = ray.get(self._handles[i].where.remote(),
+                                                             timeout=self.start_timeout_s)
             except ray.exceptions.GetTimeoutError:
                 raise CriticError(f"{self._name(i)} did not start within {self.start_timeout_s:g} s: the "
                                   "cluster may lack the resources asked in actor_options") from None
             except ray.exceptions.RayError as exc:
                 raise CriticError(f"{self._name(i)}: the critic factory {critic_name(self.factory)!r} "
                                   f"failed: {_why(exc)}") from None
+        if self.transport == "socket":
+            for i in which:
+                self._connect(i)
+
+    def _connect(self, i: int) -> None:
+        """A new connection to actor ``i``'s socket (``"auto"``: on failure, Ray calls for all)."""
+        try:
+            self._link(i)
+        except OSError as exc:
+            host, port = self._addresses[i] or ("?", 0)
+            if not self._auto:
+                raise CriticError(f"{self._name(i)}: cannot connect to its socket {host}:{port} ({exc}); "
+                                  "open the port range between the nodes or use transport='ray'") from None
+            log.warning("%s: cannot connect to %s:%d (%s); RayCritic sends its rows as Ray calls instead",
+                        self._name(i), host, port, exc)
+            self.transport = "ray"
+            self._close_links()
+
+    def _link(self, i: int) -> None:
+        if self._links[i] is not None:
+            self._links[i].close()  # type: ignore[union-attr]
+            self._links[i] = None
+        host, port = self._addresses[i] or ("?", 0)
+        self._links[i] = Link(host, port, self._token, min(30.0, self.start_timeout_s))
+
+    def _close_links(self) -> None:
+        for link in self._links:
+            if link is not None:
+                link.close()
+        self._links = [None] * self.actors
 
     def _restart(self, i: int) -> None:
         self._ray.kill(self._handles[i], no_restart=True)
         self.stats.restarts += 1
         self._start([i])
+
+    def _death(self, i: int, why: str) -> str:
+        """Why actor ``i``'s connection broke: Ray's account of its death, when it has one."""
+        try:
+            self._ray.get(self._handles[i].where.remote(), timeout=5.0)
+        except self._ray.exceptions.RayActorError as exc:
+            return _why(exc)
+        except self._ray.exceptions.RayError:
+            pass
+        return why
 
     # -- one call ----------------------------------------------------------------------------
     def _chunks(self, rows: int) -> list[_Chunk]:
@@ -259,12 +345,108 @@ class RayCritic:
                 start += size
         return out
 
+    def __call__(self, x: Tensor, y: Tensor) -> Tensor:
+        """``x: [B, *in]``, ``y: [N, B, *out]`` -> scores ``[N, B]`` (the critic's dtype, y's device)."""
+        if self._closed:
+            raise RuntimeError("RayCritic is closed; build a new one")
+        if y.dim() < 2 or x.dim() < 1 or x.shape[0] != y.shape[1]:
+            raise ValueError(f"RayCritic expects x [B, ...] and y [N, B, ...], got x {tuple(x.shape)}, "
+                             f"y {tuple(y.shape)}")
+        n, b = y.shape[0], y.shape[1]
+        xs, ys = _host(x, "x"), _host(y, "y").reshape(n * b, *y.shape[2:])
+        chunks = self._chunks(n * b)
+        if self.transport == "socket":
+            parts, sent = self._call_sockets(chunks, xs, ys)
+        else:
+            shared = self._send(chunks, xs, ys)
+            parts = [_unwire(w) for w in self._gather(chunks, n * b)]
+            sent = shared + sum(c.nbytes for c in chunks)
+        scores = np.concatenate(parts) if parts else np.zeros(0, dtype=np.float32)
+        st = self.stats
+        st.calls += 1
+        st.rows += n * b
+        st.bytes_sent += sent
+        st.bytes_received += scores.nbytes
+        for c in chunks:
+            st.by_actor[c.actor] += c.stop - c.start
+        return torch.from_numpy(scores).view(n, b).to(y.device)
+
+    # -- transport "socket" ------------------------------------------------------------------
+    def _post(self, c: _Chunk, call: int, xs: np.ndarray, ys: np.ndarray) -> None:
+        """Send chunk ``c`` on its actor's link: all of ``x`` once per call and actor for chunks of
+        at least ``B`` rows (later ones reuse it), else just the chunk's rows of ``x``."""
+        link, b = self._links[c.actor], len(xs)
+        c.generation, c.dead = self._generation[c.actor], ""
+        if link is None:  # "auto" fell back to Ray calls while restarting this actor
+            c.dead = "no connection to its socket"
+            return
+        y_part = ys[c.start:c.stop]
+        if c.stop - c.start >= b:
+            x_part, offset = (None if link.x_call == call else xs), c.start
+        else:
+            x_part, offset = xs[np.arange(c.start, c.stop) % b], 0
+        c.nbytes = (0 if x_part is None else x_part.nbytes) + y_part.nbytes
+        try:
+            link.send(call, x_part, offset, y_part)
+        except LinkDead as exc:
+            c.dead = str(exc)
+        if x_part is not None and x_part is not xs:
+            link.x_call = -1  # the actor now holds rows, not this call's x
+
+    def _call_sockets(self, chunks: list[_Chunk], xs: np.ndarray,
+                      ys: np.ndarray) -> tuple[list[np.ndarray], int]:
+        """Every chunk sent (each actor's first chunk first), then its scores read in row order;
+        a broken link's actor is restarted and its unread chunks sent again once."""
+        if self._fresh_links:  # the previous call failed or was interrupted mid-transfer
+            for i in range(self.actors):
+                try:
+                    self._link(i)
+                except OSError:  # the actor died meanwhile
+                    self._restart(i)
+            self._fresh_links = False
+        self._calls += 1
+        call, rows = self._calls, len(ys)
+        finished = False
+        try:
+            for c in sorted(chunks, key=lambda c: (c.piece, c.actor)):
+                self._post(c, call, xs, ys)
+            parts: list[np.ndarray] = []
+            for j, c in enumerate(chunks):
+                while True:
+                    try:
+                        if c.dead:
+                            raise LinkDead(c.dead)
+                        parts.append(self._links[c.actor].receive(call, self.timeout_s))  # type: ignore[union-attr]
+                        break
+                    except CriticRaised as exc:  # the critic raised: not retried
+                        raise CriticError(f"critic {critic_name(self.factory)!r} on {self._name(c.actor)} "
+                                          f"raised {exc} (rows {c.start}..{c.stop - 1} of {rows})") from None
+                    except LinkDead as exc:
+                        why = str(exc) if "timeout_s" in str(exc) else self._death(c.actor, str(exc))
+                        if c.retried:
+                            raise CriticError(f"{self._name(c.actor)} failed twice on rows "
+                                              f"{c.start}..{c.stop - 1} of {rows}, restarted in between: "
+                                              f"{why}") from None
+                        log.warning("%s failed (%s); restarting it", self._name(c.actor), why)
+                        self._restart(c.actor)
+                        again = [d for d in chunks[j:] if d.actor == c.actor]  # unread, sent to the old one
+                        for d in again:
+                            d.retried = True
+                            self._post(d, call, xs, ys)
+                        self.stats.retries += len(again)
+            finished = True
+            return parts, sum(c.nbytes for c in chunks)
+        finally:
+            if not finished:  # an error or Ctrl-C may leave frames half sent or unread
+                self._fresh_links = True
+
+    # -- transport "ray" ---------------------------------------------------------------------
     def _send(self, chunks: list[_Chunk], xs: np.ndarray, ys: np.ndarray) -> int:
-        """Send every chunk, each actor's first chunk first, each one as soon as its arguments are
-        made (the first actor scores while the next chunk is packed).  The fewest bytes: a chunk
-        of fewer rows than ``B`` gets just its rows of ``x``, a longer one all of ``x`` (put in the
-        object store once when large, and shared); each chunk gets its own rows of ``y``.
-        Returns the bytes of the shared ``x`` (0 when none is)."""
+        """Send every chunk as a Ray call, each actor's first chunk first, each one as soon as its
+        arguments are made (the first actor scores while the next chunk is packed).  The fewest
+        bytes: a chunk of fewer rows than ``B`` gets just its rows of ``x``, a longer one all of
+        ``x`` (put in the object store once when large, and shared); each chunk gets its own rows
+        of ``y``.  Returns the bytes of the shared ``x`` (0 when none is)."""
         b = len(xs)
         whole = sum(c.stop - c.start >= b for c in chunks)
         shared = whole > 1 and xs.nbytes >= PUT_BYTES
@@ -283,28 +465,6 @@ class RayCritic:
     def _submit(self, c: _Chunk) -> None:
         c.generation = self._generation[c.actor]
         c.ref = self._handles[c.actor].score.remote(*c.args)
-
-    def __call__(self, x: Tensor, y: Tensor) -> Tensor:
-        """``x: [B, *in]``, ``y: [N, B, *out]`` -> scores ``[N, B]`` (the critic's dtype, y's device)."""
-        if self._closed:
-            raise RuntimeError("RayCritic is closed; build a new one")
-        if y.dim() < 2 or x.dim() < 1 or x.shape[0] != y.shape[1]:
-            raise ValueError(f"RayCritic expects x [B, ...] and y [N, B, ...], got x {tuple(x.shape)}, "
-                             f"y {tuple(y.shape)}")
-        n, b = y.shape[0], y.shape[1]
-        xs, ys = _host(x, "x"), _host(y, "y").reshape(n * b, *y.shape[2:])
-        chunks = self._chunks(n * b)
-        shared = self._send(chunks, xs, ys)
-        parts = [_unwire(w) for w in self._gather(chunks, n * b)]
-        scores = np.concatenate(parts) if parts else np.zeros(0, dtype=np.float32)
-        st = self.stats
-        st.calls += 1
-        st.rows += n * b
-        st.bytes_sent += shared + sum(c.nbytes for c in chunks)
-        st.bytes_received += scores.nbytes
-        for c in chunks:
-            st.by_actor[c.actor] += c.stop - c.start
-        return torch.from_numpy(scores).view(n, b).to(y.device)
 
     def _gather(self, chunks: list[_Chunk], rows: int) -> list[Wire]:
         """The scores of every chunk in row order; dead actors restarted and their chunks retried once."""
@@ -351,6 +511,7 @@ class RayCritic:
             if h is not None and self._ray.is_initialized():  # Ray may have been shut down outside
                 self._ray.kill(h, no_restart=True)
         self._handles = [None] * self.actors
+        self._close_links()
         if _STARTED and not _OPEN and self._ray.is_initialized():
             self._ray.shutdown()
             _STARTED.clear()
