@@ -67,6 +67,20 @@ def test_missing_ray_is_one_line(capsys: pytest.CaptureFixture[str], monkeypatch
     assert not (tmp_path / "s").exists()
 
 
+@pytest.mark.parametrize(("argv", "hidden", "needle"), [
+    (["reacher"], "mujoco", "cntrain reproduce reacher needs mujoco: pip install 'cntrain[mujoco]'"),
+    (["pendulum", "--set", "methods=[cnt,sac]"], "stable_baselines3",
+     "rows of cntrain reproduce pendulum needs stable-baselines3: pip install 'cntrain[paper]'"),
+])
+def test_an_extra_a_trial_needs_is_named_before_any_trial(capsys: pytest.CaptureFixture[str],
+                                                          monkeypatch: pytest.MonkeyPatch, tmp_path: Path,
+                                                          argv: list[str], hidden: str, needle: str) -> None:
+    monkeypatch.setitem(sys.modules, hidden, None)  # as if the extra were not installed
+    err = _one_line_error(capsys, ["sweep", *argv, "--out", str(tmp_path / "s")])
+    assert needle in err
+    assert not (tmp_path / "s").exists()
+
+
 def test_set_values_follow_field_types() -> None:
     exp = load_experiment("griewank")
     grid = parse_sets(exp, ["hidden=[8,8],[4]", "patience=None,3", "max_steps=2e3", "lr=1e-3,3e-4",

@@ -28,6 +28,7 @@ from typing import Any, Literal, cast
 import numpy as np
 import torch
 
+from .._extras import require_extra
 from ..baselines.gradient_oracle import train_gradient_oracle
 from ..baselines.pendulum_control import CEMPlanner, DPController, RolloutPlanner
 from ..core.checkpoint import save_network
@@ -155,7 +156,8 @@ def config_for(budget: str, recipe: str = "paper", **overrides: Any) -> Pendulum
 
 
 def validate(cfg: PendulumConfig) -> None:
-    """Raise ``ValueError`` naming the flag of the first bad setting, before any work."""
+    """Raise ``ValueError`` naming the flag of the first bad setting, or
+    :class:`~cntrain.MissingExtraError` naming the extra a method needs, before any work."""
     unknown = sorted(set(cfg.methods) - set(METHODS))
     # the shared training checks; the pendulum has no patience (the episodes decide what is kept)
     shared = cast(TrainingFields, SimpleNamespace(**dataclasses.asdict(cfg), patience=None))
@@ -173,6 +175,9 @@ def validate(cfg: PendulumConfig) -> None:
         (cfg.terminal_value in ("none", "energy"), "--terminal-value must be none or energy"),
         (cfg.terminal_weight > 0 and np.isfinite(cfg.terminal_weight), "--terminal-weight must be > 0"),
     ])
+    if {"ddpg", "td3", "sac"} & set(cfg.methods):
+        require_extra("stable_baselines3", "paper", "the DDPG / TD3 / SAC rows of cntrain reproduce "
+                      "pendulum")
 
 
 def pendulum_task(cfg: PendulumConfig) -> Task:

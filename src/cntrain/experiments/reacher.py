@@ -135,7 +135,8 @@ def config_for(budget: str, **overrides: Any) -> ReacherConfig:
 
 
 def validate(cfg: ReacherConfig) -> None:
-    """Raise ``ValueError`` naming the flag of the first bad setting, before any work."""
+    """Raise ``ValueError`` naming the flag of the first bad setting, or
+    :class:`~cntrain.MissingExtraError` naming the extra a method needs, before any work."""
     unknown = sorted(set(cfg.methods) - set(METHODS))
     shared = cast(TrainingFields, SimpleNamespace(**dataclasses.asdict(cfg), patience=None))
     require(cfg.budget, BUDGETS, [
@@ -159,6 +160,10 @@ def validate(cfg: ReacherConfig) -> None:
         (cfg.planner_iterations >= 1, "--planner-iterations must be >= 1"),
         (cfg.planner_std > 0 and np.isfinite(cfg.planner_std), "--planner-std must be > 0"),
     ])
+    require_extra("mujoco", "mujoco", "cntrain reproduce reacher")
+    require_extra("gymnasium.envs.mujoco", "mujoco", "cntrain reproduce reacher")
+    if {"sac", "td3"} & set(cfg.methods):
+        require_extra("stable_baselines3", "paper", "the SAC / TD3 rows of cntrain reproduce reacher")
 
 
 def make_network(cfg: ReacherConfig, critic: mjc.MujocoCritic) -> torch.nn.Sequential:
@@ -226,10 +231,6 @@ def sb3_planner(model: Any) -> reacher.Planner:
 def run(cfg: ReacherConfig) -> dict[str, Any]:
     """Run the experiment and write its files into ``cfg.out``; returns results.json's content."""
     validate(cfg)
-    require_extra("mujoco", "mujoco", "cntrain reproduce reacher")
-    require_extra("gymnasium.envs.mujoco", "mujoco", "cntrain reproduce reacher")
-    if {"sac", "td3"} & set(cfg.methods):
-        require_extra("stable_baselines3", "paper", "the SAC / TD3 rows of cntrain reproduce reacher")
     from .reacher_report import write_report
 
     with output_folder(cfg) as t0:
