@@ -42,7 +42,7 @@ def test_each_searcher_improves_on_its_start(algorithm: str) -> None:
     run = train_es(algorithm, make, sample, critic, budget=16 * 16 * 60, settings=settings,  # type: ignore[arg-type]
                    seed=0, score=score, points=4)
     start = run.curve[0][2]  # the fresh network's validation error
-    # measured (seed 0): start 1.14; pgpe 0.12, snes 0.07, cem 0.53, cmaes 0.14
+    # measured (seed 0): start 1.14; pgpe 0.08, snes 0.07, cem 0.53, cmaes 0.14
     assert score(run.network) < 0.6 * start, (algorithm, start, score(run.network))
 
 
@@ -64,3 +64,22 @@ def test_population_forward_matches_the_network() -> None:
     assert y.shape == (2, 5, 1)
     torch.testing.assert_close(y[0], net(x))
     assert not torch.allclose(y[1], y[0])
+
+
+def test_pgpe_samples_antithetic_pairs_of_its_gaussian_from_one_contiguous_block() -> None:
+    import evotorch
+
+    from cntrain.baselines.es import _searcher
+
+    n = 4000
+    problem = evotorch.Problem("max", lambda s: -s.pow(2).sum(-1), solution_length=n, initial_bounds=(-1, 1),
+                               vectorized=True, seed=0)
+    center = torch.linspace(-1, 1, n)
+    settings = ESSettings(popsize=200, batch=1, stdev_init=0.3, center_lr=0.01)
+    pgpe = _searcher("pgpe", problem, settings, center)
+    pop = pgpe._distribution.sample(200, generator=problem)  # [200, n]
+    assert torch.allclose(pop[0::2] + pop[1::2], 2 * center.expand(100, n), atol=1e-6)  # mu + s z, mu - s z
+    z = (pop[0::2] - center) / 0.3  # 400,000 draws: mean 0 +- 0.005, std 1 +- 0.005
+    assert abs(float(z.mean())) < 0.005 and abs(float(z.std()) - 1) < 0.005
+    pgpe.step()
+    assert type(pgpe._distribution).__name__ == "ContiguousPairs"  # the next generations keep it

@@ -12,6 +12,7 @@ in one vectorised forward (``torch.func.vmap`` over ``functional_call``) and one
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any, Literal
@@ -65,13 +66,37 @@ class PopulationForward:
         return y
 
 
+@functools.cache
+def _contiguous_pairs() -> type:
+    """EvoTorch's ``SymmetricSeparableGaussian`` (PGPE's antithetic sampling), its pairs drawn as
+    one contiguous block of normals and then interleaved: the same distribution, other random
+    numbers.  EvoTorch 0.6.1 calls ``normal_`` on the strided view ``out[0::2]``, which took 121 ms
+    a generation here for the ik network (popsize 64, 82,607 parameters) against 33 ms contiguous,
+    about half of PGPE's wall time."""
+    from evotorch.distributions import SymmetricSeparableGaussian
+
+    class ContiguousPairs(SymmetricSeparableGaussian):  # type: ignore[misc]
+        def _fill(self, out: Tensor, *, generator: Any = None) -> None:
+            gen = {} if generator is None else {"generator": getattr(generator, "generator", generator)}
+            z = torch.empty((out.shape[0] // 2, *out.shape[1:]), dtype=out.dtype, device=out.device)
+            z.normal_(**gen).mul_(self.sigma)
+            out[0::2] = self.mu + z
+            out[1::2] = self.mu - z
+
+    return ContiguousPairs
+
+
 def _searcher(algorithm: Algorithm, problem: Any, s: ESSettings, center: Tensor) -> Any:
     algorithms = require_extra("evotorch.algorithms", "peers", f"the {algorithm} baseline")
     if algorithm == "pgpe":
         lr = 0.01 if s.center_lr is None else s.center_lr
-        return algorithms.PGPE(problem, popsize=s.popsize, center_learning_rate=lr, stdev_learning_rate=0.1,
+        pgpe = algorithms.PGPE(problem, popsize=s.popsize, center_learning_rate=lr, stdev_learning_rate=0.1,
                                stdev_init=s.stdev_init, optimizer="clipup",
                                optimizer_config={"max_speed": 2 * lr}, center_init=center)
+        pairs = _contiguous_pairs()
+        if type(pgpe._distribution) is pairs.__base__:  # its next generations keep the class
+            pgpe._distribution.__class__ = pairs
+        return pgpe
     if algorithm == "snes":
         return algorithms.SNES(problem, popsize=s.popsize, stdev_init=s.stdev_init, center_init=center,
                                center_learning_rate=s.center_lr)
