@@ -174,3 +174,18 @@ def test_sb3_rows_count_environment_steps_and_have_no_curve(tmp_path: Path,
     assert row["curve"] == [] and row["wall_s"] == 1.5
     assert -2000 < row["final"]["mean"] < -500  # hanging down with no torque: a poor return
     assert "env steps" in (out / "table.md").read_text()
+
+
+def test_jobs_run_the_same_runs_in_worker_processes(tmp_path: Path) -> None:
+    common = ["arm", "--methods", "cnt,reinforce", "--tune", "--seeds", "2", "--budget-evals", str(64 * 32),
+              "--points", "1", "--n-val", "50", "--quiet"]
+    assert main([*common, "--out", str(tmp_path / "one")]) == 0
+    assert main([*common, "--jobs", "2", "--out", str(tmp_path / "two")]) == 0
+    one, two = (json.loads((tmp_path / d / "results.json").read_text()) for d in ("one", "two"))
+    assert two["jobs"] == 2 and one["jobs"] == 1
+    assert [t["val_error"] for t in one["tuning"]["reinforce"]["tried"]] == \
+        [t["val_error"] for t in two["tuning"]["reinforce"]["tried"]]  # 4 settings, the same errors
+    assert one["tuning"]["reinforce"]["chosen"] == two["tuning"]["reinforce"]["chosen"]
+    for m in ("cnt", "reinforce"):
+        assert one["rows"][m]["per_seed"] == two["rows"][m]["per_seed"]
+        assert [p[1] for p in one["rows"][m]["curve"]] == [p[1] for p in two["rows"][m]["curve"]]

@@ -11,21 +11,29 @@ best-validated network on the task's test set; then rows over seeds, ``results.j
 from __future__ import annotations
 
 import argparse
+import concurrent.futures
+import contextlib
 import dataclasses
 import logging
 import math
+import multiprocessing
 import shutil
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
-from typing import Any, NoReturn
+from typing import TYPE_CHECKING, Any, NoReturn
 
 import torch
 
 from ._extras import require_extra
+from .compare_core import MethodRun
 from .core.checkpoint import atomic_write_text
 
-__all__ = ["TUNE_SEED", "main", "parse", "run"]
+if TYPE_CHECKING:
+    from .compare_tasks import CompareTask
+
+__all__ = ["TUNE_SEED", "main", "one_run", "parse", "run"]
 
 TUNE_SEED = 99
 """Training seed of the tuning runs (apart from the reported seeds 0..K-1)."""
@@ -54,7 +62,10 @@ def _parser() -> _Parser:
                    help=f"tune every method's grid on seed {TUNE_SEED} first (else its saved defaults)")
     p.add_argument("--n-val", type=int, default=2000, help="validation inputs per seed")
     p.add_argument("--points", type=int, default=20, help="validation measurements per run")
-    p.add_argument("--threads", type=int, default=1, help="torch threads (protocol: 1)")
+    p.add_argument("--threads", type=int, default=1, help="torch threads per run (protocol: 1)")
+    p.add_argument("--jobs", type=int, default=1,
+                   help="(method, seed) runs at once, each in its own process (protocol: 1; more share "
+                        "the machine's cores, and every wall time then includes that sharing)")
     p.add_argument("--overwrite", action="store_true", help="replace an existing output folder")
     p.add_argument("--quiet", action="store_true", help="no progress lines")
     return p
@@ -77,7 +88,8 @@ def parse(argv: list[str]) -> argparse.Namespace:
     if args.budget not in ("quick", "paper"):
         p.error(f"--budget must be quick or paper, got {args.budget!r}")
     for flag, value in (("--seeds", args.seeds), ("--n-val", args.n_val), ("--points", args.points),
-                        ("--threads", args.threads), ("--budget-evals", args.budget_evals or 1)):
+                        ("--threads", args.threads), ("--jobs", args.jobs),
+                        ("--budget-evals", args.budget_evals or 1)):
         if value < 1:
             p.error(f"{flag} must be >= 1, got {value}")
     ct = build(args.task)
@@ -96,41 +108,110 @@ def _log(args: argparse.Namespace, msg: str) -> None:
         print(msg, flush=True)
 
 
+def one_run(task: str | CompareTask, method: str, budget: int, seed: int, n_val: int, settings: Any,
+            points: int, threads: int) -> Done:
+    """Train ``method`` on ``seed`` (validation inputs of that seed); returns the run (its network
+    dropped), its test error and its final validation error (NaN without a curve).  ``task`` is a
+    name where this runs in a worker process of ``--jobs``."""
+    from .compare_methods import run_method
+    from .compare_tasks import build
+    from .experiments.common import derive_seed
+
+    torch.set_num_threads(threads)
+    logging.getLogger("evotorch").setLevel(logging.WARNING)
+    ct = build(task) if isinstance(task, str) else task
+    x_val = ct.validation_inputs(n_val, derive_seed(seed, "val_inputs"))
+    r = run_method(ct, method, budget, seed, x_val, settings, points)
+    final = r.test_error if r.test_error is not None else ct.test_error(r.network)
+    val = ct.val_error(r.network, x_val) if r.curve else math.nan
+    return dataclasses.replace(r, network=torch.nn.Identity()), final, val
+
+
+Done = tuple[MethodRun, float, float]
+"""A finished run: the run (no network), its test error, its final validation error."""
+
+
+def _runs(args: argparse.Namespace, pool: concurrent.futures.Executor | None,
+          todo: list[tuple[str, int, Any]],
+          budget: int, log: Callable[[str, int, Any, Done], None]) -> list[Done]:
+    """:func:`one_run` of every ``(method, seed, settings)``, in order, here or on ``pool``'s
+    worker processes; ``log`` gets each result as soon as it and those before it are in."""
+    ct = args.compare_task
+    runs: list[Done] = []
+    if pool is None:
+        for m, seed, s in todo:
+            runs.append(one_run(ct, m, budget, seed, args.n_val, s, args.points, args.threads))
+            log(m, seed, s, runs[-1])
+        return runs
+    futures = [pool.submit(one_run, ct.task.name, m, budget, seed, args.n_val, s, args.points, args.threads)
+               for m, seed, s in todo]
+    try:
+        for (m, seed, s), f in zip(todo, futures, strict=True):
+            runs.append(f.result())
+            log(m, seed, s, runs[-1])
+    except BaseException:
+        for f in futures:
+            f.cancel()
+        raise
+    return runs
+
+
+def _train_all(args: argparse.Namespace, pool: concurrent.futures.Executor | None, budget: int,
+               chosen: dict[str, Any], tuning: dict[str, Any]) -> dict[str, Any]:
+    """``--tune`` (filling ``chosen`` and ``tuning``), then every method on every seed: the rows."""
+    from .compare_methods import GRIDS
+    from .compare_report import aggregate
+
+    ct = args.compare_task
+    sign = -1.0 if ct.higher_is_better else 1.0  # the log shows the metric itself
+    if args.tune:  # every method's grid on the tuning seed; the lowest final validation error wins
+        grid = [(m, TUNE_SEED, s) for m in args.methods for s in GRIDS.get(m, [])]
+
+        def log_try(m: str, seed: int, s: Any, done: Done) -> None:
+            _log(args, f"  tune {m} {s}: val {sign * done[2]:.4g} ({done[0].wall_s:.1f} s)")
+
+        for (m, _, s), (r, _, val) in zip(grid, _runs(args, pool, grid, budget, log_try), strict=True):
+            tried = tuning.setdefault(m, {"chosen": None, "tried": []})["tried"]
+            tried.append({"settings": vars(s), "val_error": val, "wall_s": r.wall_s})
+            if val < min((t["val_error"] for t in tried[:-1]), default=math.inf):  # ties: the first
+                chosen[m], tuning[m]["chosen"] = s, vars(s)
+    todo = [(m, seed, chosen[m]) for m in args.methods for seed in range(args.seed, args.seed + args.seeds)]
+
+    def log_run(m: str, seed: int, s: Any, done: Done) -> None:
+        r, final, val = done
+        _log(args, f"{m} seed {seed}: test {sign * final:.4g}, val {sign * val:.4g}, {r.evals:,} evals, "
+                   f"{r.wall_s:.1f} s")
+
+    done = _runs(args, pool, todo, budget, log_run)
+    rows: dict[str, Any] = {}
+    for m in args.methods:
+        mine = [d for (name, _, _), d in zip(todo, done, strict=True) if name == m]
+        s = chosen[m]
+        rows[m] = aggregate([d[0] for d in mine], [d[1] for d in mine],
+                            dataclasses.asdict(s) if s is not None else ct.recipe)
+    return rows
+
+
 def run(args: argparse.Namespace, command: str) -> dict[str, Any]:
     """Train every method on every seed and write the results into ``args.out``."""
-    from .compare_methods import GRIDS, PEERS, default_settings, run_method, tune
-    from .compare_report import aggregate, plot, results, table
-    from .experiments.common import derive_seed, machine, write_json
+    from .compare_methods import PEERS, default_settings
+    from .compare_report import plot, results, table
+    from .experiments.common import machine, write_json
 
     ct = args.compare_task
     budget = args.budget_evals or ct.budget(args.budget)
     tuning: dict[str, Any] = {}
     chosen: dict[str, Any] = {m: default_settings(ct.task.name, m) for m in args.methods}
-    if args.tune:
-        x_tune = ct.validation_inputs(args.n_val, derive_seed(TUNE_SEED, "val_inputs"))
-        for m in args.methods:
-            if GRIDS.get(m):
-                chosen[m], tried = tune(ct, m, budget, TUNE_SEED, x_tune, lambda s: _log(args, s))
-                tuning[m] = {"chosen": dataclasses.asdict(chosen[m]), "tried": tried}
-    rows: dict[str, Any] = {}
-    for m in args.methods:
-        runs, finals = [], []
-        for seed in range(args.seed, args.seed + args.seeds):
-            x_val = ct.validation_inputs(args.n_val, derive_seed(seed, "val_inputs"))
-            r = run_method(ct, m, budget, seed, x_val, chosen[m], args.points)
-            runs.append(r)
-            finals.append(r.test_error if r.test_error is not None else ct.test_error(r.network))
-            val = ct.val_error(r.network, x_val) if r.curve else math.nan
-            sign = -1.0 if ct.higher_is_better else 1.0  # the log shows the metric itself
-            _log(args, f"{m} seed {seed}: test {sign * finals[-1]:.4g}, val {sign * val:.4g}, {r.evals:,} "
-                       f"evals, {r.wall_s:.1f} s")
-        s = chosen[m]
-        rows[m] = aggregate(runs, finals, dataclasses.asdict(s) if s is not None else ct.recipe)
+    with contextlib.ExitStack() as stack:  # --jobs: one pool of fresh interpreters for every run
+        pool = None if args.jobs == 1 else stack.enter_context(concurrent.futures.ProcessPoolExecutor(
+            args.jobs, mp_context=multiprocessing.get_context("spawn")))
+        rows = _train_all(args, pool, budget, chosen, tuning)
     name = args.budget if args.budget_evals is None else "custom"  # --budget-evals: no preset
     res = results(ct.task.name, name, budget, ct.metric, rows, PEERS, higher_is_better=ct.higher_is_better,
                   seeds=args.seeds,
                   tuning=tuning or "saved defaults (compare_methods.DEFAULTS)", machine=machine(),
                   command=command)
+    res["jobs"] = args.jobs
     write_json(args.out / "results.json", res)
     atomic_write_text(args.out / "table.md", table(res, command))
     title = f"{ct.task.name}: {budget:,} critic evaluations, {args.seeds} seeds"

@@ -8,7 +8,6 @@ method's tuning grid (at most 8 settings) and tuned defaults.
 from __future__ import annotations
 
 import copy
-import math
 from collections.abc import Callable
 from typing import Any, Literal, cast
 
@@ -193,19 +192,3 @@ def run_method(ct: CompareTask, method: str, budget: int, seed: int, x_val: Tens
         return train_reinforce(t.make_network, t.sample, t.critic, budget=budget, settings=settings,
                                seed=seed, score=score, points=points)
     raise ValueError(f"unknown method {method!r}; choose from {', '.join(METHODS)}")
-
-
-def tune(ct: CompareTask, method: str, budget: int, seed: int, x_val: Tensor,
-         log: Callable[[str], None]) -> tuple[Settings, list[dict[str, Any]]]:
-    """Try every setting of ``method``'s grid on ``seed``; the one of lowest final validation
-    error wins (ties: the first).  Returns it and the record of every try."""
-    tried: list[dict[str, Any]] = []
-    best, best_err = None, math.inf
-    for s in GRIDS.get(method, []):
-        run = run_method(ct, method, budget, seed, x_val, s)
-        err = ct.val_error(run.network, x_val)
-        tried.append({"settings": vars(s) if s is not None else None, "val_error": err, "wall_s": run.wall_s})
-        log(f"  tune {method} {s}: val {err:.4g} ({run.wall_s:.1f} s)")
-        if err < best_err:
-            best, best_err = s, err
-    return best, tried
