@@ -29,8 +29,9 @@ def test_sleep_critic_scores_rows_and_sleeps_per_row_or_per_call() -> None:
 class FakeRayCritic:
     """RayCritic's interface, in process: the report's arithmetic without starting Ray."""
 
-    def __init__(self, factory: Any, actors: int, address: str | None = None) -> None:
-        self.critic, self.actors, self.closed = factory(), actors, False
+    def __init__(self, factory: Any, actors: int, address: str | None = None,
+                 transport: str = "auto") -> None:
+        self.critic, self.actors, self.closed, self.transport = factory(), actors, False, transport
         self.stats = SimpleNamespace(calls=0, bytes_sent=0, bytes_received=0)
 
     def __call__(self, x: Tensor, y: Tensor) -> Tensor:
@@ -55,12 +56,14 @@ def test_report_keys_speedups_bytes_and_the_extra_hook(monkeypatch: pytest.Monke
 
     out = bench.bench_critic(us_per_row=0.0, actors=(1, 2), repeats=1, extra=[physics])
     assert out["identical"] is True and out["rows_per_call"] == 3 * 256
-    assert set(out) >= {"in_process", "actors_1", "actors_2", "speedup_1", "speedup_2", "load_average_1min"}
-    assert out["speedup_2"] == out["actors_2"]["speedup"] > 0
+    assert set(out) >= {"in_process", "actors_1", "actors_2", "ray_calls_1", "ray_calls_2", "speedup_1",
+                        "speedup_2", "load_average_1min"}
+    assert out["speedup_2"] == out["actors_2"]["speedup"] > 0  # the default transport's rows
+    assert out["actors_2"]["transport"] == "socket" and out["ray_calls_2"]["transport"] == "ray"
     assert out["actors_2"]["bytes_per_call"] == 256 * 3 * 4 + 768 * 25 * 4 + 768 * 4
     assert out["actors_1"]["cnt_steps_per_s"] > 0 and "overhead_ms" in out["actors_2"]
     assert out["extra"] == {"physics": {"actors": [1, 2]}}
-    assert [c.actors for c in made] == [1, 2] and all(c.closed for c in made)
+    assert [c.actors for c in made] == [1, 2, 1, 2] and all(c.closed for c in made)
 
 
 @pytest.mark.parametrize("args, message", [

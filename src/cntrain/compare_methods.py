@@ -57,7 +57,7 @@ _ARM: dict[str, Settings] = {  # chosen by `--tune` on arm (docs/compare.md)
 }
 DEFAULTS: dict[str, dict[str, Settings]] = {
     "arm": _ARM,
-    "ik": _ARM,  # not tuned on ik: arm's choices
+    "ik": _ARM,  # `--tune` on ik chose arm's settings for every method (docs/compare.md)
 }
 """Tuned settings per task and method (``--tune`` on its tuning seed); missing: :data:`FALLBACK`."""
 
