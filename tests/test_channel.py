@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import socket
+import struct
 import threading
 
 import numpy as np
@@ -30,8 +31,8 @@ def test_rows_and_scores_travel_exactly_and_x_is_reused_within_a_call(port: int)
     link = Link("127.0.0.1", port, TOKEN, 5.0)
     g = np.random.default_rng(0)
     x, y = g.random((5, 3)), g.random((12, 3)).astype(np.float32)
-    link.send(1, x, 0, y[:7])
-    link.send(1, None, 7, y[7:])  # the same x as the previous chunk
+    link.send(1, x, 0, y[:7], 5.0)
+    link.send(1, None, 7, y[7:], 5.0)  # the same x as the previous chunk
     got = np.concatenate([link.receive(1, 5.0), link.receive(1, 5.0)])
     assert got.dtype == np.float64 and np.array_equal(got, rows_score(x, 0, y))
     link.close()
@@ -40,10 +41,10 @@ def test_rows_and_scores_travel_exactly_and_x_is_reused_within_a_call(port: int)
 def test_an_older_calls_replies_are_skipped_and_errors_come_back_as_text(port: int) -> None:
     link = Link("127.0.0.1", port, TOKEN, 5.0)
     x, y = np.ones((2, 2)), np.ones((2, 2))
-    link.send(1, x, 0, -y)  # raises in the critic
-    link.send(2, x, 0, y)  # call 1 was given up: its reply is skipped
+    link.send(1, x, 0, -y, 5.0)  # raises in the critic
+    link.send(2, x, 0, y, 5.0)  # call 1 was given up: its reply is skipped
     assert np.array_equal(link.receive(2, 5.0), [2.0, 2.0])
-    link.send(3, x, 0, -y)
+    link.send(3, x, 0, -y, 5.0)
     with pytest.raises(CriticRaised, match="KeyError: 'no such joint'"):
         link.receive(3, 5.0)
     link.close()
@@ -51,7 +52,7 @@ def test_an_older_calls_replies_are_skipped_and_errors_come_back_as_text(port: i
 
 def test_a_wrong_token_or_a_foreign_frame_is_refused_and_the_server_serves_on(port: int) -> None:
     intruder = Link("127.0.0.1", port, b"x" * TOKEN_BYTES, 5.0)
-    intruder.send(1, np.ones((1, 1)), 0, np.ones((1, 1)))
+    intruder.send(1, np.ones((1, 1)), 0, np.ones((1, 1)), 5.0)
     with pytest.raises(LinkDead, match="connection lost"):
         intruder.receive(1, 5.0)
     raw = socket.create_connection(("127.0.0.1", port))
@@ -62,7 +63,7 @@ def test_a_wrong_token_or_a_foreign_frame_is_refused_and_the_server_serves_on(po
     except ConnectionResetError:  # or reset, with our bytes unread
         pass
     link = Link("127.0.0.1", port, TOKEN, 5.0)
-    link.send(1, np.ones((1, 2)), 0, np.ones((1, 2)))
+    link.send(1, np.ones((1, 2)), 0, np.ones((1, 2)), 5.0)
     assert np.array_equal(link.receive(1, 5.0), [2.0])
     link.close()
 
@@ -72,9 +73,27 @@ def test_object_arrays_are_refused_on_sending_and_a_silent_peer_times_out() -> N
     threading.Thread(target=lambda: held.append(listener.accept()), daemon=True).start()  # never answers
     link = Link("127.0.0.1", listener.getsockname()[1], TOKEN, 5.0)
     with pytest.raises(TypeError, match="numeric arrays only, got dtype object"):
-        link.send(1, np.array([object()]), 0, np.ones((1, 1)))
-    link.send(2, np.ones((1, 1)), 0, np.ones((1, 1)))
+        link.send(1, np.array([object()]), 0, np.ones((1, 1)), 5.0)
+    link.send(2, np.ones((1, 1)), 0, np.ones((1, 1)), 5.0)
     with pytest.raises(LinkDead, match=r"no answer within timeout_s=0.2 s"):
         link.receive(2, 0.2)
     link.close()
     listener.close()
+
+
+def test_a_silent_peer_or_a_malformed_frame_does_not_stop_the_server(monkeypatch: pytest.MonkeyPatch) -> None:
+    import cntrain._channel as channel
+
+    monkeypatch.setattr(channel, "TOKEN_TIMEOUT_S", 0.3)
+    port = serve(rows_score, TOKEN, "127.0.0.1")
+    silent = socket.create_connection(("127.0.0.1", port))  # connects, never sends its token
+    bad = socket.create_connection(("127.0.0.1", port))
+    head = channel._HEAD.pack(channel._MAGIC, 1, channel._REQUEST, 0, 2)
+    huge = channel._ARRAY.pack(b"<f8", 2, 0) + struct.pack("<2Q", 2**32, 2**32)  # 2^64 elements in 0 bytes
+    bad.sendall(TOKEN + head + huge)
+    link = Link("127.0.0.1", port, TOKEN, 5.0)  # served once the other two are dropped
+    link.send(1, np.ones((1, 2), np.complex64), 0, np.ones((1, 2), np.complex64), 5.0)  # numeric: complex too
+    assert np.array_equal(link.receive(1, 5.0), [2.0 + 0j])
+    link.close()
+    silent.close()
+    bad.close()

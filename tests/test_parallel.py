@@ -149,6 +149,17 @@ def test_an_actor_killed_mid_call_is_restarted_and_its_chunks_retried(
     assert three.stats.restarts - restarts == 1 and three.stats.retries - retries == 2  # its 2 chunks
 
 
+def test_a_restarted_actor_gets_x_again_before_chunks_that_reuse_it(three: RayCritic) -> None:
+    x, y = torch.randn(2, 2), torch.randn(12, 2, 2)  # 24 rows, 6 chunks of 4 >= B: x sent once per actor
+    x[:, 1] = SLEEP
+    restarts = three.stats.restarts
+    killer = threading.Timer(0.2, lambda: ray.kill(three._handles[2]))
+    killer.start()
+    got = three(x, y)
+    killer.join()
+    assert torch.equal(got, score(x, y)) and three.stats.restarts - restarts == 1
+
+
 @pytest.mark.slow  # three worker starts (24 s here at a load of 10)
 def test_a_critic_that_always_crashes_names_the_actor(three: RayCritic) -> None:
     x, y = torch.full((1, 2), CRASH), torch.zeros(1, 1, 1)  # one row: actor 0's first chunk

@@ -16,7 +16,9 @@ payload sent and received, from :class:`~cntrain.parallel.RayCritic`'s counters)
 serial share, which grows with the actors), ``identical`` (scores equal to in process bit for
 bit) and ``cnt_steps_per_s`` (a real
 :meth:`~cntrain.CollaborativeTrainer.train_step` loop on a small task with that critic).
-``naive=True`` adds ``naive_K``: the split a first attempt would write (x repeated per row, one
+``transports`` (RayCritic's): ``actors_K`` rows over sockets (the default transport; the
+``speedup_K`` keys are theirs), ``ray_calls_K`` rows over Ray actor calls.  ``naive=True`` adds
+``naive_K``: the split a first attempt would write (x repeated per row, one
 ``ray.get`` over ``np.array_split`` chunks, actors made once), on the same machine and rounds.
 
 ``extra``: further benchmarks (e.g. the MuJoCo critic's physics steps per second), each a
@@ -57,8 +59,8 @@ def mujoco_physics(actors: tuple[int, ...]) -> dict[str, Any]:
 
 
 EXTRA_BENCHES: list[ExtraBench] = [mujoco_physics]
-_PREFIX = {"socket": "actors", "ray": "ray_calls"}  # row names per transport: actors_K, ray_calls_K
 """The further benchmarks ``cntrain bench critic`` runs where their extra is installed (``mujoco``)."""
+_PREFIX = {"socket": "actors", "ray": "ray_calls"}  # row names per transport: actors_K, ray_calls_K
 
 
 class SleepCritic:

@@ -149,9 +149,10 @@ def _runs(args: argparse.Namespace, pool: concurrent.futures.Executor | None,
         for (m, seed, s), f in zip(todo, futures, strict=True):
             runs.append(f.result())
             log(m, seed, s, runs[-1])
-    except BaseException:
-        for f in futures:
-            f.cancel()
+    except BaseException:  # an error or Ctrl-C: the runs still going are not waited for
+        pool.shutdown(wait=False, cancel_futures=True)
+        for proc in list((getattr(pool, "_processes", None) or {}).values()):
+            proc.terminate()
         raise
     return runs
 

@@ -24,7 +24,11 @@ actor call costs milliseconds of scheduling and replies on a small machine; a so
 costs tens of microseconds (docs/scale.md measures both).  ``transport="ray"`` sends the chunks
 as Ray actor calls instead (small arrays as ``bytes``, large ones through the object store); a
 Ray Client driver (``ray://``) always does, and ``"auto"`` falls back to it when an actor's port
-cannot be reached.  Each chunk carries only what it needs: its own rows of ``y`` and, when it is
+cannot be reached when the critic is built.  Over the socket the critic is called on a thread of
+the actor other than the one that built it: a critic bound to its thread (a CUDA device set with
+``torch.cuda.set_device``, a GL context) wants ``transport="ray"``.  The token travels in clear
+text, as Ray's own traffic does; it keeps other processes on the network from feeding the critic,
+it does not encrypt.  Each chunk carries only what it needs: its own rows of ``y`` and, when it is
 shorter than ``B``, just its rows of ``x``; longer chunks need all of ``x``, sent once per call
 and actor (over Ray: ``ray.put`` once per call when large, and shared).  The actor copies its
 chunk once (the critic may write into its arguments).  Chunks are sent every actor's first one
@@ -35,9 +39,10 @@ Faults: an actor that dies (a crash in the critic, ``ray.kill``, a lost node) or
 within ``timeout_s`` is replaced by a new one built with ``factory()``, and its chunks are scored
 again once; a second failure raises :class:`~cntrain.CriticError` naming the actor and the rows.
 A critic that raises an exception is not retried (it is user code, deterministic): the error
-names the actor and the exception.  No row is lost or reordered.  A call cut short (an error,
-Ctrl-C) leaves no stale score behind: replies carry their call's number, and the next call opens
-fresh connections.
+names the actor and the exception.  No row is lost or reordered.  ``timeout_s`` bounds a whole
+call (sending included), and starts again for the chunks resent to a restarted actor.  A call cut
+short (an error, Ctrl-C) leaves no stale score behind: replies carry their call's number, and the
+next call opens fresh connections (an actor first finishes the chunk it was scoring).
 
 Ray is started on this machine on the first ``RayCritic`` unless it is already initialised
 (``ray.init`` with no dashboard, quiet logging and worker processes at the driver's priority
@@ -53,6 +58,7 @@ import math
 import os
 import secrets
 import socket
+import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any, Literal
@@ -61,7 +67,7 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from ._channel import TOKEN_BYTES, CriticRaised, Link, LinkDead, serve
+from ._channel import TOKEN_BYTES, CriticRaised, Link, LinkDead, LinkTimeout, serve
 from ._extras import require_extra
 from .core.critic import CriticError, critic_name
 
@@ -132,7 +138,7 @@ class _Chunk:
     piece: int  # its rank within the actor's share
     generation: int = 0  # the actor generation it was sent to
     retried: bool = False
-    dead: str = ""  # transport "socket": why sending it failed
+    dead: LinkDead | None = None  # transport "socket": why sending it failed
     ref: Any = None
     args: tuple[Any, int, Any] = (None, 0, None)  # what score() gets (kept for a retry)
     nbytes: int = 0  # of args, as sent
@@ -183,6 +189,16 @@ def _why(exc: BaseException) -> str:
         if ln.startswith("The actor is dead because"):
             return ln.split(" Some common causes")[0][:300]
     return (lines[-1] if lines else type(exc).__name__)[:300]
+
+
+class _Deadline:
+    """Seconds left of one ``timeout_s`` for a whole call (None: no limit)."""
+
+    def __init__(self, timeout_s: float | None) -> None:
+        self.end = None if timeout_s is None else time.monotonic() + timeout_s
+
+    def left(self) -> float | None:
+        return None if self.end is None else max(1e-3, self.end - time.monotonic())
 
 
 def _host(t: Tensor, what: str) -> np.ndarray:
@@ -260,7 +276,7 @@ class RayCritic:
         self._closed = False
         _OPEN.add(id(self))
         try:
-            self._start(list(range(actors)))
+            self._start(list(range(actors)), may_fall_back=self._auto)
         except BaseException:
             self.close()
             raise
@@ -269,8 +285,9 @@ class RayCritic:
     def _name(self, i: int) -> str:
         return f"RayCritic actor {i} of {self.actors} ({self._where[i]})"
 
-    def _start(self, which: list[int]) -> None:
-        """(Re)build the actors ``which``, wait until each has built its critic, and connect."""
+    def _start(self, which: list[int], may_fall_back: bool = False) -> None:
+        """(Re)build the actors ``which``, wait until each has built its critic, and connect
+        (``may_fall_back``: to Ray calls for all actors where one's socket cannot be reached)."""
         ray = self._ray
         token = self._token if self.transport == "socket" else None
         for i in which:
@@ -286,17 +303,18 @@ class RayCritic:
             except ray.exceptions.RayError as exc:
                 raise CriticError(f"{self._name(i)}: the critic factory {critic_name(self.factory)!r} "
                                   f"failed: {_why(exc)}") from None
-        if self.transport == "socket":
-            for i in which:
-                self._connect(i)
+        for i in which:
+            if self.transport == "socket":
+                self._connect(i, may_fall_back)
 
-    def _connect(self, i: int) -> None:
-        """A new connection to actor ``i``'s socket (``"auto"``: on failure, Ray calls for all)."""
+    def _connect(self, i: int, may_fall_back: bool) -> None:
+        """A new connection to actor ``i``'s socket; on failure, Ray calls for every actor if
+        ``may_fall_back`` (``"auto"``, while the critic is being built), else a ``CriticError``."""
         try:
             self._link(i)
         except OSError as exc:
             host, port = self._addresses[i] or ("?", 0)
-            if not self._auto:
+            if not may_fall_back:
                 raise CriticError(f"{self._name(i)}: cannot connect to its socket {host}:{port} ({exc}); "
                                   "open the port range between the nodes or use transport='ray'") from None
             log.warning("%s: cannot connect to %s:%d (%s); RayCritic sends its rows as Ray calls instead",
@@ -372,14 +390,12 @@ class RayCritic:
         return torch.from_numpy(scores).view(n, b).to(y.device)
 
     # -- transport "socket" ------------------------------------------------------------------
-    def _post(self, c: _Chunk, call: int, xs: np.ndarray, ys: np.ndarray) -> None:
+    def _post(self, c: _Chunk, call: int, xs: np.ndarray, ys: np.ndarray, timeout_s: float | None) -> None:
         """Send chunk ``c`` on its actor's link: all of ``x`` once per call and actor for chunks of
         at least ``B`` rows (later ones reuse it), else just the chunk's rows of ``x``."""
         link, b = self._links[c.actor], len(xs)
-        c.generation, c.dead = self._generation[c.actor], ""
-        if link is None:  # "auto" fell back to Ray calls while restarting this actor
-            c.dead = "no connection to its socket"
-            return
+        assert link is not None
+        c.generation, c.dead = self._generation[c.actor], None
         y_part = ys[c.start:c.stop]
         if c.stop - c.start >= b:
             x_part, offset = (None if link.x_call == call else xs), c.start
@@ -387,9 +403,9 @@ class RayCritic:
             x_part, offset = xs[np.arange(c.start, c.stop) % b], 0
         c.nbytes = (0 if x_part is None else x_part.nbytes) + y_part.nbytes
         try:
-            link.send(call, x_part, offset, y_part)
+            link.send(call, x_part, offset, y_part, timeout_s)
         except LinkDead as exc:
-            c.dead = str(exc)
+            c.dead = exc
         if x_part is not None and x_part is not xs:
             link.x_call = -1  # the actor now holds rows, not this call's x
 
@@ -398,47 +414,56 @@ class RayCritic:
         """Every chunk sent (each actor's first chunk first), then its scores read in row order;
         a broken link's actor is restarted and its unread chunks sent again once."""
         if self._fresh_links:  # the previous call failed or was interrupted mid-transfer
-            for i in range(self.actors):
-                try:
-                    self._link(i)
-                except OSError:  # the actor died meanwhile
-                    self._restart(i)
-            self._fresh_links = False
+            self._reconnect()
         self._calls += 1
         call, rows = self._calls, len(ys)
+        deadline = _Deadline(self.timeout_s)
         finished = False
         try:
             for c in sorted(chunks, key=lambda c: (c.piece, c.actor)):
-                self._post(c, call, xs, ys)
+                self._post(c, call, xs, ys, deadline.left())
             parts: list[np.ndarray] = []
             for j, c in enumerate(chunks):
                 while True:
                     try:
-                        if c.dead:
-                            raise LinkDead(c.dead)
-                        parts.append(self._links[c.actor].receive(call, self.timeout_s))  # type: ignore[union-attr]
+                        if c.dead is not None:
+                            raise c.dead
+                        parts.append(self._links[c.actor].receive(call, deadline.left()))  # type: ignore[union-attr]
                         break
                     except CriticRaised as exc:  # the critic raised: not retried
                         raise CriticError(f"critic {critic_name(self.factory)!r} on {self._name(c.actor)} "
                                           f"raised {exc} (rows {c.start}..{c.stop - 1} of {rows})") from None
                     except LinkDead as exc:
-                        why = str(exc) if "timeout_s" in str(exc) else self._death(c.actor, str(exc))
+                        why = str(exc) if isinstance(exc, LinkTimeout) else self._death(c.actor, str(exc))
                         if c.retried:
                             raise CriticError(f"{self._name(c.actor)} failed twice on rows "
                                               f"{c.start}..{c.stop - 1} of {rows}, restarted in between: "
                                               f"{why}") from None
                         log.warning("%s failed (%s); restarting it", self._name(c.actor), why)
                         self._restart(c.actor)
+                        deadline = _Deadline(self.timeout_s)  # the new actor's own time
                         again = [d for d in chunks[j:] if d.actor == c.actor]  # unread, sent to the old one
                         for d in again:
                             d.retried = True
-                            self._post(d, call, xs, ys)
+                            self._post(d, call, xs, ys, deadline.left())
                         self.stats.retries += len(again)
             finished = True
             return parts, sum(c.nbytes for c in chunks)
         finally:
             if not finished:  # an error or Ctrl-C may leave frames half sent or unread
                 self._fresh_links = True
+
+    def _reconnect(self) -> None:
+        """New connections to every actor (after a call cut short); a dead one is restarted, so
+        that no token goes to a port its actor no longer holds."""
+        ray = self._ray
+        for i in range(self.actors):
+            try:
+                ray.get(self._handles[i].where.remote(), timeout=self.start_timeout_s)
+                self._link(i)
+            except (ray.exceptions.RayError, OSError):
+                self._restart(i)
+        self._fresh_links = False
 
     # -- transport "ray" ---------------------------------------------------------------------
     def _send(self, chunks: list[_Chunk], xs: np.ndarray, ys: np.ndarray) -> int:
