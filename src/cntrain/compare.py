@@ -118,7 +118,7 @@ def one_run(task: str | CompareTask, method: str, budget: int, seed: int, n_val:
     from .experiments.common import derive_seed
 
     torch.set_num_threads(threads)
-    logging.getLogger("evotorch").setLevel(logging.WARNING)
+    _need_peers([method])
     ct = build(task) if isinstance(task, str) else task
     x_val = ct.validation_inputs(n_val, derive_seed(seed, "val_inputs"))
     r = run_method(ct, method, budget, seed, x_val, settings, points)
@@ -222,15 +222,22 @@ def run(args: argparse.Namespace, command: str) -> dict[str, Any]:
     return res
 
 
+def _need_peers(methods: list[str]) -> None:
+    """Import EvoTorch where ``methods`` need it (a missing extra: one line), then quiet its
+    loggers (its import sets them up, so this must come after it)."""
+    from .baselines.es import ALGORITHMS
+
+    if any(m in ALGORITHMS or m == "cnt_snes" for m in methods):
+        require_extra("evotorch", "peers", "cntrain compare --methods " + ",".join(methods))
+        logging.getLogger("evotorch").setLevel(logging.WARNING)
+
+
 def main(argv: list[str]) -> int:
     """``cntrain compare ...`` (``argv`` without ``compare``); returns the exit code."""
-    from .baselines.es import ALGORITHMS
     from .experiments.common import prepare_out
 
     args = parse(argv)
-    if any(m in ALGORITHMS or m == "cnt_snes" for m in args.methods):
-        require_extra("evotorch", "peers", "cntrain compare --methods " + ",".join(args.methods))
-        logging.getLogger("evotorch").setLevel(logging.WARNING)
+    _need_peers(args.methods)
     if any(m in ("ddpg", "td3", "sac") for m in args.methods):
         require_extra("stable_baselines3", "paper", "cntrain compare --methods " + ",".join(args.methods))
     try:
