@@ -350,6 +350,15 @@ class RayCritic:
             pass
         return why
 
+    def _raised(self, c: _Chunk, what: str, rows: int) -> CriticError:
+        """The critic raised ``what`` (``Type: text``) on chunk ``c``: not retried."""
+        return CriticError(f"critic {critic_name(self.factory)!r} on {self._name(c.actor)} raised {what} "
+                           f"(rows {c.start}..{c.stop - 1} of {rows})")
+
+    def _failed_twice(self, c: _Chunk, why: str, rows: int) -> CriticError:
+        return CriticError(f"{self._name(c.actor)} failed twice on rows {c.start}..{c.stop - 1} of {rows}, "
+                           f"restarted in between: {why}")
+
     # -- one call ----------------------------------------------------------------------------
     def _chunks(self, rows: int) -> list[_Chunk]:
         """Contiguous row ranges in order: ``actors`` equal shares (sizes differ by at most one
@@ -431,14 +440,11 @@ class RayCritic:
                         parts.append(self._links[c.actor].receive(call, deadline.left()))  # type: ignore[union-attr]
                         break
                     except CriticRaised as exc:  # the critic raised: not retried
-                        raise CriticError(f"critic {critic_name(self.factory)!r} on {self._name(c.actor)} "
-                                          f"raised {exc} (rows {c.start}..{c.stop - 1} of {rows})") from None
+                        raise self._raised(c, str(exc), rows) from None
                     except LinkDead as exc:
                         why = str(exc) if isinstance(exc, LinkTimeout) else self._death(c.actor, str(exc))
                         if c.retried:
-                            raise CriticError(f"{self._name(c.actor)} failed twice on rows "
-                                              f"{c.start}..{c.stop - 1} of {rows}, restarted in between: "
-                                              f"{why}") from None
+                            raise self._failed_twice(c, why, rows) from None
                         log.warning("%s failed (%s); restarting it", self._name(c.actor), why)
                         self._restart(c.actor)
                         deadline = _Deadline(self.timeout_s)  # the new actor's own time
@@ -507,15 +513,12 @@ class RayCritic:
                     parts.append(ray.get(c.ref, timeout=self.timeout_s if c.retried else wait))
                     break
                 except ray.exceptions.RayTaskError as exc:  # the critic raised: not retried
-                    raise CriticError(f"critic {critic_name(self.factory)!r} on {self._name(c.actor)} raised "
-                                      f"{_why(exc)} (rows {c.start}..{c.stop - 1} of {rows})") from None
+                    raise self._raised(c, _why(exc), rows) from None
                 except ray.exceptions.RayError as exc:  # the actor died, hung, or its node was lost
                     why = (f"no answer within timeout_s={self.timeout_s:g} s"
                            if isinstance(exc, ray.exceptions.GetTimeoutError) else _why(exc))
                     if c.retried:
-                        raise CriticError(f"{self._name(c.actor)} failed twice on rows "
-                                          f"{c.start}..{c.stop - 1} of {rows}, restarted in between: "
-                                          f"{why}") from None
+                        raise self._failed_twice(c, why, rows) from None
                     if c.generation == self._generation[c.actor]:  # not yet replaced in this call
                         log.warning("%s failed (%s); restarting it", self._name(c.actor), why)
                         self._restart(c.actor)
