@@ -75,8 +75,8 @@ class ReacherConfig(RunOptions):
     """Evaluation episodes per method."""
     methods: tuple[str, ...] = METHODS
     """Methods to run, from: cnt sac td3 planner."""
-    hidden: tuple[int, ...] = (64, 64)
-    """Hidden ReLU widths of the CNT policy."""
+    hidden: tuple[int, ...] = (256, 256, 256)
+    """Hidden ReLU widths of the CNT policy (tuned on validation: docs/reacher.md)."""
     horizon: int = 10
     """Controls per network output (planned steps)."""
     apply: int = 5
@@ -89,9 +89,9 @@ class ReacherConfig(RunOptions):
     """Adam learning rate (the peak of every cosine sweep)."""
     lr_final: float = 1e-4
     """Learning rate at the end of every eval_every chunk (tasks.pendulum.chunked_cosine)."""
-    max_steps: int = 4000
+    max_steps: int = 12_000
     """CNT training steps."""
-    eval_every: int = 500
+    eval_every: int = 1500
     """Steps between validations (simulated closed-loop episodes)."""
     selection: Literal["random", "best", "ensemble"] = "best"
     """Network kept for inference ("chosen"): best validation return, random (paper) or average."""
@@ -123,7 +123,7 @@ class ReacherConfig(RunOptions):
 
 BUDGETS: dict[str, dict[str, Any]] = {
     "paper": {},
-    "quick": {"max_steps": 700, "eval_every": 175, "val_episodes": 20, "sb3_steps": 6000,
+    "quick": {"max_steps": 2400, "eval_every": 600, "val_episodes": 20, "sb3_steps": 6000,
               "sb3_learning_starts": 1000, "planner_population": 32, "planner_iterations": 3},
 }
 
