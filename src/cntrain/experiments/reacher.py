@@ -65,7 +65,7 @@ subtracted from the training wall time)."""
 @dataclass
 class ReacherConfig(RunOptions):
     """Reacher-v5 with the pendulum's protocol (beyond the paper); defaults: the ``paper`` budget
-    (about an hour on 2 cores), ``--budget quick`` (``BUDGETS``) under 10 minutes."""
+    (34 minutes on one core here), ``--budget quick`` (``BUDGETS``) under 10 minutes."""
 
     out: Path = Path("runs/reacher")
     """Output folder for results.json, table.md, plots, config.json, checkpoints/."""
