@@ -103,8 +103,9 @@ class ReacherConfig(RunOptions):
     """The critic adds -terminal_weight x the fingertip's distance at the plan's end (as if held there
     that many more steps; tasks.mujoco_reacher.distance_value), for CNT and planner alike; 0: the plain
     horizon-step return, under which a short plan barely pays for moving (docs/reacher.md)."""
-    reset_fraction: float = 0.5
-    """Share of training states drawn as Reacher's reset draws them; the rest anywhere in reach."""
+    reset_fraction: float = 0.0
+    """Share of training states drawn as Reacher's reset draws them; the rest anywhere in reach (0: all
+    anywhere, tuned on validation: docs/reacher.md; the first runs used 0.5)."""
     val_episodes: int = 50
     """Simulated closed-loop episodes that keep each CNT network (reset-like starts)."""
     threads: int = 1
