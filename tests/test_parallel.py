@@ -196,6 +196,7 @@ def test_a_call_interrupted_by_ctrl_c_leaves_the_next_one_right(three: RayCritic
     # Ctrl-C is pressed every 50 ms from 0.2 s on until the call has raised, and only the first
     # press handled raises (a single press once failed to interrupt the call in CI; cause not found).
     raised: list[bool] = []
+    pressed: list[float] = []
     done = threading.Event()
 
     def on_sigint(signum: int, frame: object) -> None:
@@ -206,15 +207,21 @@ def test_a_call_interrupted_by_ctrl_c_leaves_the_next_one_right(three: RayCritic
     def press() -> None:
         done.wait(0.2)
         while not done.is_set():
+            pressed.append(time.perf_counter() - t0)
             signal.pthread_kill(threading.main_thread().ident, signal.SIGINT)  # type: ignore[arg-type]
             done.wait(0.05)
 
     previous = signal.signal(signal.SIGINT, on_sigint)
     ctrl_c = threading.Thread(target=press)
+    t0 = time.perf_counter()
     ctrl_c.start()
     try:
-        with pytest.raises(KeyboardInterrupt):
-            three(x, y)
+        three(x, y)
+    except KeyboardInterrupt:
+        pass
+    else:  # say when the presses came, so that a failure tells a lost press from a late one
+        pytest.fail(f"the call returned after {time.perf_counter() - t0:.3f} s without raising; presses at "
+                    f"{[round(p, 3) for p in pressed]} s")
     finally:
         done.set()
         ctrl_c.join()

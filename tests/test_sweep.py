@@ -20,7 +20,7 @@ import pytest
 from cntrain.cli import main
 from cntrain.experiments import load_experiment
 from cntrain.experiments.common import MARKER, write_json
-from cntrain.sweep import run_trial
+from cntrain.sweep import run_on_ray, run_trial
 from cntrain.sweep_grid import parse_sets, plan
 from cntrain.sweep_report import aggregate, table
 
@@ -152,6 +152,17 @@ def test_plan_skip_and_aggregate(tmp_path: Path) -> None:
     assert "Best setting: lr=0.001 (" in text and "every trial: max_steps=20" in text
     assert aggregate(again, "theta*.mean", "max")["best"] == again[0].setting
     assert aggregate(again, "nothing.mean", "min")["best"] is None
+
+
+@pytest.mark.slow  # a local Ray and one Tune trial
+def test_a_sweep_in_process_leaves_ctrl_c_as_it_was(tmp_path: Path) -> None:
+    exp = load_experiment("griewank")
+    out = tmp_path / "sweep"
+    trials = plan(exp, "quick", 1, 0, parse_sets(exp, ["lr=1e-3", *TINY]), out)
+    before = signal.getsignal(signal.SIGINT), signal.getsignal(signal.SIGUSR1)
+    assert run_on_ray("griewank", trials, out, 1, lambda line: None) == {}
+    assert (Path(trials[0].cfg.out) / "results.json").exists()
+    assert (signal.getsignal(signal.SIGINT), signal.getsignal(signal.SIGUSR1)) == before  # Tune's are gone
 
 
 def _sweep_cmd(out: Path) -> list[str]:

@@ -19,8 +19,10 @@ import dataclasses
 import logging
 import os
 import shutil
+import signal
 import sys
 import tempfile
+import threading
 import time
 from collections.abc import Iterator
 from pathlib import Path
@@ -120,7 +122,8 @@ def run_on_ray(experiment: str, trials: list[Trial], out: Path, concurrency: int
             tune_log = logging.getLogger("ray.tune")
             level, tune_log.level = tune_log.level, logging.CRITICAL  # a trial's traceback: its error.txt
             try:
-                grid = tuner.fit()
+                with _own_signal_handlers():
+                    grid = tuner.fit()
             finally:
                 tune_log.setLevel(level)
             errors = {r.config["trial"]: f"{str(r.error).strip().splitlines()[-1]} (traceback: "
@@ -129,6 +132,23 @@ def run_on_ray(experiment: str, trials: list[Trial], out: Path, concurrency: int
             ray.shutdown()
             shutil.rmtree(tmp, ignore_errors=True)  # the temp dir made above
     return errors
+
+
+@contextlib.contextmanager
+def _own_signal_handlers() -> Iterator[None]:
+    """Puts back the SIGINT and SIGUSR1 handlers that Tune's ``fit`` replaces and leaves behind (its
+    SIGINT handler swallows the next Ctrl-C after the sweep, e.g. while the table is written)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    signums = [signal.SIGINT] + ([signal.SIGUSR1] if hasattr(signal, "SIGUSR1") else [])
+    saved = {n: signal.getsignal(n) for n in signums}
+    try:
+        yield
+    finally:
+        for n, handler in saved.items():
+            if handler is not None:  # None: installed outside Python, cannot be put back from here
+                signal.signal(n, handler)
 
 
 def _objective(name: str, given: str | None, mode: str | None) -> tuple[str, str]:
