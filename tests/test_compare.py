@@ -59,6 +59,14 @@ def test_results_layout_on_a_tiny_budget(tmp_path: Path) -> None:
         assert row["curve"][0][0] == 0 and all(len(p) == 2 for p in row["curve"])
         evals = [p[0] for p in row["curve"]]
         assert evals == sorted(evals) and evals[-1] == row["evals"]
+        seeds = row["seed_curves"]  # per seed [evals, wall_s, error]; the mean curve is their mean
+        assert len(seeds) == 2 and len(row["seed_wall_s"]) == 2
+        assert row["wall_s"] == pytest.approx(sum(row["seed_wall_s"]) / 2)
+        for i, (e, v) in enumerate(row["curve"]):
+            assert e == pytest.approx((seeds[0][i][0] + seeds[1][i][0]) / 2)
+            assert v == pytest.approx((seeds[0][i][2] + seeds[1][i][2]) / 2)
+            pair = [seeds[0][i][2], seeds[1][i][2]]
+            assert row["band"][i][1:] == [min(pair), max(pair)]
     assert res["rows"]["cnt"]["evals"] == budget  # 20 steps x 3 networks x 256
     assert res["rows"]["pgpe"]["evals"] == (budget // (64 * 32)) * 64 * 32
     assert res["best_peer"] in ("pgpe", "reinforce")
@@ -97,7 +105,7 @@ def test_scores_are_reported_as_scores_and_ranked_by_them() -> None:
     def row(final: float, best_val: float, curve: list[list[float]]) -> dict[str, object]:
         return {"final": {"mean": final, "std": 2.0}, "per_seed": [final], "best_val": best_val,
                 "evals": 100, "curve": curve, "curve_wall": [[0.0, v] for _, v in curve],
-                "band": [[e, v, v + 1] for e, v in curve]}
+                "band": [[e, v, v + 1] for e, v in curve], "seed_curves": [[[e, 1.0, v] for e, v in curve]]}
 
     # errors are minus returns: snes (-150) beats pgpe (-300); CNT reaches 150 at 40 evaluations
     rows = {"cnt": row(140.0, 140.0, [[0, 900.0], [40, 150.0], [100, 140.0]]),
@@ -110,6 +118,7 @@ def test_scores_are_reported_as_scores_and_ranked_by_them() -> None:
     assert cnt["final"] == {"mean": -140.0, "std": 2.0} and cnt["per_seed"] == [-140.0]
     assert cnt["curve"][-1] == [100, -140.0] and cnt["best_val"] == -140.0
     assert cnt["band"][0] == [0, -901.0, -900.0]  # min <= max after the flip
+    assert cnt["seed_curves"] == [[[0, 1.0, -900.0], [40, 1.0, -150.0], [100, 1.0, -140.0]]]
     assert rows["cnt"]["final"]["mean"] == 140.0  # the input rows are not changed
 
 

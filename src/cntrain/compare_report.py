@@ -30,8 +30,10 @@ def _mean_curve(curves: Sequence[Curve]) -> list[tuple[float, float, float, floa
 
 def aggregate(runs: Sequence[MethodRun], finals: Sequence[float], settings: Any) -> dict[str, Any]:
     """One method's row over its seeds: ``final`` (test error mean/std over seeds), ``evals``,
-    ``wall_s`` (means), ``curve`` ``[[evals, validation error]]`` (mean over seeds), the band and
-    the best validation error (the reported network's)."""
+    ``wall_s`` (means), ``curve`` ``[[evals, validation error]]`` (mean over seeds), the band, the
+    best validation error (the reported network's), and per seed its wall seconds and its curve
+    ``[[evals, wall_s, validation error]]`` (``seed_wall_s``, ``seed_curves``: what a merge of
+    separate runs needs)."""
     curve = _mean_curve([r.curve for r in runs]) if all(r.curve for r in runs) else []
     return {
         "final": {"mean": statistics.fmean(finals),
@@ -43,6 +45,8 @@ def aggregate(runs: Sequence[MethodRun], finals: Sequence[float], settings: Any)
         "curve_wall": [[c[1], c[2]] for c in curve],
         "band": [[c[0], c[3], c[4]] for c in curve],
         "best_val": statistics.fmean(min(p[2] for p in r.curve) for r in runs) if curve else math.nan,
+        "seed_wall_s": [r.wall_s for r in runs],
+        "seed_curves": [[[e, w, v] for e, w, v in r.curve] for r in runs],
         "settings": settings,
         "info": {k: statistics.fmean(r.info[k] for r in runs) for k in runs[0].info},
     }
@@ -65,6 +69,7 @@ def _as_score(row: dict[str, Any]) -> dict[str, Any]:
     out["curve_wall"] = [[w, -v] for w, v in row["curve_wall"]]
     out["band"] = [[e, -hi, -lo] for e, lo, hi in row["band"]]
     out["best_val"] = -row["best_val"]
+    out["seed_curves"] = [[[e, w, -v] for e, w, v in c] for c in row.get("seed_curves", [])]
     return out
 
 
