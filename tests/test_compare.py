@@ -154,6 +154,8 @@ def test_drum_compare_runs_end_to_end(tmp_path: Path) -> None:
     assert list(res["rows"]) == ["cnt", "snes"]  # the drum's critic is not differentiable: no oracle
     assert res["higher_is_better"] is True
     assert all(0 <= r["final"]["mean"] <= 1 for r in res["rows"].values())  # a cosine similarity
+    # validated by the strict cosine of closed-loop play (a cosine too), not the dense critic's mean
+    assert all(0 <= v <= 1 for r in res["rows"].values() for _, v in r["curve"])
 
 
 def test_sb3_rows_count_environment_steps_and_have_no_curve(tmp_path: Path,

@@ -165,16 +165,31 @@ def _pendulum() -> CompareTask:
                        notes=["paper design: 3 x 30 ReLU, 25 planned torques, 5 applied, 25-step critic"])
 
 
+DRUM_VAL_RHYTHMS = 16
+"""Strict validation of the drum in ``compare``: this many random rhythms and as many metric
+patterns (the drum experiment's seed-0 validation set), the same for every method and seed."""
+
+
 def _drum() -> CompareTask:
+    from .experiments.common import derive_seed
+    from .experiments.drum import DRUM, strict_val_score
     from .tasks import drum
+    from .tasks import drum_material as material
+
+    def strict(x_val: Tensor) -> Callable[[list[nn.Module]], list[float]]:
+        del x_val  # the networks play validation rhythms closed loop; no windows are scored
+        rhythms = (material.random_rhythms(DRUM_VAL_RHYTHMS, DRUM, seed=derive_seed(0, "drum_val"))[0]
+                   + material.metric_patterns(DRUM_VAL_RHYTHMS, DRUM, derive_seed(0, "drum_val", 1)))
+        return strict_val_score(rhythms)
 
     return CompareTask(drum.task(), "strict 10 ms cosine similarity, simulation (Table 6)",
                        {"lr": 3e-3, "batch_size": 128, "lr_schedule": "cosine", "lr_final": 1.5e-4,
                         "backend": "loop"},
                        {"quick": 5000, "paper": 30_000}, differentiable=False, higher_is_better=True,
-                       test_key="sim",
-                       notes=["validation: the dense critic's mean on validation windows, for every "
-                              "method (not the drum experiment's strict validation and staged replay)"])
+                       test_key="sim", val_score=strict,
+                       notes=["validation, for every method: the strict 10 ms cosine of closed-loop play "
+                              f"on {DRUM_VAL_RHYTHMS} + {DRUM_VAL_RHYTHMS} validation rhythms (the drum "
+                              "experiment's); training windows fixed (not its staged replay)"])
 
 
 TASKS: dict[str, Callable[[], CompareTask]] = {"arm": _arm, "griewank": _griewank, "ik": _ik, "fk": _fk,
