@@ -85,8 +85,8 @@ class ReacherConfig(RunOptions):
     """Networks trained together (paper: 3)."""
     batch_size: int = 32
     """States per step."""
-    lr: float = 3e-3
-    """Adam learning rate (the peak of every cosine sweep)."""
+    lr: float = 1e-3
+    """Adam learning rate (the peak of every cosine sweep; tuned on validation: docs/reacher.md)."""
     lr_final: float = 1e-4
     """Learning rate at the end of every eval_every chunk (tasks.pendulum.chunked_cosine)."""
     max_steps: int = 12_000
@@ -95,8 +95,9 @@ class ReacherConfig(RunOptions):
     """Steps between validations (simulated closed-loop episodes)."""
     selection: Literal["random", "best", "ensemble"] = "best"
     """Network kept for inference ("chosen"): best validation return, random (paper) or average."""
-    explore_sigma: float = 0.1
-    """The critic scores every planned control plus Gaussian noise of this std (0: off, the paper)."""
+    explore_sigma: float = 0.05
+    """The critic scores every planned control plus Gaussian noise of this std (0: off, the paper; tuned
+    on validation: docs/reacher.md)."""
     explore_samples: int = 1
     """Noise draws per network and step; the best-scoring draw stands for the network in Eq. 1-3."""
     terminal_weight: float = 10.0
