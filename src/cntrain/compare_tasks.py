@@ -171,16 +171,16 @@ patterns (the drum experiment's seed-0 validation set), the same for every metho
 
 
 def _drum() -> CompareTask:
-    from .experiments.common import derive_seed
-    from .experiments.drum import DRUM, strict_val_score
+    from .experiments.drum import strict_val_score, validation_rhythms
     from .tasks import drum
-    from .tasks import drum_material as material
+
+    score: list[Callable[[list[nn.Module]], list[float]]] = []  # built once: every validation plays it
 
     def strict(x_val: Tensor) -> Callable[[list[nn.Module]], list[float]]:
         del x_val  # the networks play validation rhythms closed loop; no windows are scored
-        rhythms = (material.random_rhythms(DRUM_VAL_RHYTHMS, DRUM, seed=derive_seed(0, "drum_val"))[0]
-                   + material.metric_patterns(DRUM_VAL_RHYTHMS, DRUM, derive_seed(0, "drum_val", 1)))
-        return strict_val_score(rhythms)
+        if not score:
+            score.append(strict_val_score(validation_rhythms(DRUM_VAL_RHYTHMS, 0)))
+        return score[0]
 
     return CompareTask(drum.task(), "strict 10 ms cosine similarity, simulation (Table 6)",
                        {"lr": 3e-3, "batch_size": 128, "lr_schedule": "cosine", "lr_final": 1.5e-4,

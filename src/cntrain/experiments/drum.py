@@ -50,7 +50,7 @@ from .common import (
 from .drum_report import plot_performance, table
 
 __all__ = ["DrumExperimentConfig", "BUDGETS", "RECIPES", "DRUM", "REPLAY_RHYTHMS", "config_for",
-           "make_trainer", "strict_val_score", "replay_windows", "run"]
+           "make_trainer", "strict_val_score", "validation_rhythms", "replay_windows", "run"]
 
 DRUM = DrumConfig()
 """Plant, input and score constants of the task (our choices; see :mod:`cntrain.tasks.drum_plant`)."""
@@ -191,6 +191,13 @@ def strict_val_score(rhythms: list[material.Rhythm]) -> Callable[[list[nn.Module
     return score
 
 
+def validation_rhythms(n: int, seed: int) -> list[material.Rhythm]:
+    """The strict validation set of training seed ``seed``: ``n`` playable random rhythms and ``n``
+    metric patterns (:func:`strict_val_score` plays them)."""
+    return (material.random_rhythms(n, DRUM, seed=derive_seed(seed, "drum_val"))[0]
+            + material.metric_patterns(n, DRUM, derive_seed(seed, "drum_val", 1)))
+
+
 def make_trainer(cfg: DrumExperimentConfig, windows: torch.Tensor) -> CollaborativeTrainer:
     """The CNT trainer of a run on the training ``windows`` (networks, critic, schedule and
     validation from ``cfg``), before any training: :func:`run` trains it; a finished run's
@@ -198,8 +205,7 @@ def make_trainer(cfg: DrumExperimentConfig, windows: torch.Tensor) -> Collaborat
     task = drum.task(DRUM, windows=windows, hidden=cfg.hidden, headroom=cfg.headroom, aim_ms=cfg.aim_ms,
                      rebound_penalty=cfg.rebound_penalty, height_penalty=cfg.height_penalty,
                      corners=cfg.corners, n_test=cfg.n_test, test_duration_ms=cfg.test_duration_ms)
-    rhythms = (material.random_rhythms(cfg.n_val, DRUM, seed=derive_seed(cfg.seed, "drum_val"))[0]
-               + material.metric_patterns(cfg.n_val, DRUM, derive_seed(cfg.seed, "drum_val", 1)))
+    rhythms = validation_rhythms(cfg.n_val, cfg.seed)
     return task.trainer(n_networks=cfg.n_networks, lr=cfg.lr, batch_size=cfg.batch_size, seed=cfg.seed,
                         backend="loop", lr_schedule="cosine", lr_final=cfg.lr_final,
                         schedule_steps=cfg.max_steps, quiet=cfg.quiet, selection=cfg.selection,
