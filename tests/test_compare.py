@@ -8,7 +8,9 @@ from pathlib import Path
 import pytest
 
 from cntrain.compare import main
+from cntrain.compare_methods import GRIDS, CNTSettings, cnt_recipe, run_method, settings_record
 from cntrain.compare_report import evals_to_reach, results
+from cntrain.compare_tasks import build
 
 
 @pytest.mark.parametrize("argv, message", [
@@ -73,6 +75,27 @@ def test_results_layout_on_a_tiny_budget(tmp_path: Path) -> None:
     assert (out / "table.md").read_text().count("\n| ") == 5  # header + 4 methods
     for png in ("curves_evals.png", "curves_wall.png"):
         assert (out / png).read_bytes()[:4] == b"\x89PNG"
+
+
+def test_cnt_grid_scales_the_recipe_and_keeps_the_budget() -> None:
+    assert len(GRIDS["cnt"]) == len(set(GRIDS["cnt"])) == 4 <= len(GRIDS["pgpe"])  # no larger than a peer's
+    ct = build("arm")  # recipe: lr 1e-3, batch 256
+    small = CNTSettings(lr_factor=0.3, batch_factor=0.25)
+    assert cnt_recipe(ct, small)["lr"] == pytest.approx(3e-4) and cnt_recipe(ct, small)["batch_size"] == 64
+    assert cnt_recipe(ct, CNTSettings()) == {**ct.recipe, "lr": 1e-3, "lr_final": 0.0}
+    record = settings_record(ct, small)
+    assert record["batch_size"] == 64 and record["lr_factor"] == 0.3 and record["lr"] == pytest.approx(3e-4)
+    x_val = ct.validation_inputs(50, 0)
+    budget = 3 * 256 * 8
+    base, quarter = (run_method(ct, "cnt", budget, 0, x_val, s, points=2) for s in (CNTSettings(), small))
+    assert base.info["steps"] == 8 and quarter.info["steps"] == 32  # the same evaluations in 4x the steps
+    assert base.evals == quarter.evals == budget
+
+
+def test_the_pendulum_schedule_follows_cnts_learning_rate() -> None:
+    pytest.importorskip("gymnasium")
+    lr_of = build("pendulum").schedule(100, 10, 3e-4, 1.5e-5)  # type: ignore[misc]
+    assert lr_of(0) == pytest.approx(3e-4) and 1.5e-5 < lr_of(9) < 3e-5  # down to lr_final at step 10
 
 
 def test_evals_to_reach_and_best_peer() -> None:

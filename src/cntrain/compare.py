@@ -160,7 +160,7 @@ def _runs(args: argparse.Namespace, pool: concurrent.futures.Executor | None,
 def _train_all(args: argparse.Namespace, pool: concurrent.futures.Executor | None, budget: int,
                chosen: dict[str, Any], tuning: dict[str, Any]) -> dict[str, Any]:
     """``--tune`` (filling ``chosen`` and ``tuning``), then every method on every seed: the rows."""
-    from .compare_methods import GRIDS
+    from .compare_methods import GRIDS, settings_record
     from .compare_report import aggregate
 
     ct = args.compare_task
@@ -188,8 +188,7 @@ def _train_all(args: argparse.Namespace, pool: concurrent.futures.Executor | Non
     for m in args.methods:
         mine = [d for (name, _, _), d in zip(todo, done, strict=True) if name == m]
         s = chosen[m]
-        rows[m] = aggregate([d[0] for d in mine], [d[1] for d in mine],
-                            dataclasses.asdict(s) if s is not None else ct.recipe)
+        rows[m] = aggregate([d[0] for d in mine], [d[1] for d in mine], settings_record(ct, s))
     return rows
 
 

@@ -8,7 +8,9 @@ method's tuning grid (at most 8 settings) and tuned defaults.
 from __future__ import annotations
 
 import copy
+import dataclasses
 from collections.abc import Callable
+from dataclasses import dataclass
 from typing import Any, Literal, cast
 
 import torch
@@ -20,8 +22,8 @@ from .compare_core import CountedCritic, MethodRun, Tracker
 from .compare_tasks import CompareTask
 from .core.schedule import lr_at
 
-__all__ = ["DEFAULTS", "DEFAULT_METHODS", "GRIDS", "METHODS", "PEERS", "SB3", "run_method", "train_cnt",
-           "train_cnt_es", "train_oracle", "train_sb3_row"]
+__all__ = ["DEFAULTS", "DEFAULT_METHODS", "GRIDS", "METHODS", "PEERS", "SB3", "CNTSettings", "cnt_recipe",
+           "run_method", "settings_record", "train_cnt", "train_cnt_es", "train_oracle", "train_sb3_row"]
 
 METHODS = ("cnt", "cnt5", "pgpe", "snes", "cem", "cmaes", "reinforce", "oracle", "cnt_snes",
            "ddpg", "td3", "sac")
@@ -33,7 +35,19 @@ SB3 = ("ddpg", "td3", "sac")
 DEFAULT_METHODS = METHODS[:8]
 """What ``--methods all`` runs (the combination and SB3 rows are asked for by name)."""
 
-Settings = ESSettings | ReinforceSettings | None
+
+
+@dataclass(frozen=True)
+class CNTSettings:
+    """CNT's tuning knobs, relative to the task's recipe (its grid: :data:`GRIDS`)."""
+
+    lr_factor: float = 1.0
+    """Learning rate, and its schedule's final rate, = the recipe's times this."""
+    batch_factor: float = 1.0
+    """Batch = the recipe's times this; the budget is in evaluations, so 1/4 the batch is 4x the steps."""
+
+
+Settings = ESSettings | ReinforceSettings | CNTSettings | None
 
 
 def _es_grid(pgpe: bool) -> list[Settings]:
@@ -41,7 +55,11 @@ def _es_grid(pgpe: bool) -> list[Settings]:
     return [ESSettings(64, batch, sd, lr) for batch in (32, 256) for sd in (0.01, 0.05) for lr in lrs]
 
 
+_CNT_GRID: list[Settings] = [CNTSettings(lr, batch) for lr in (1.0, 0.3) for batch in (1.0, 0.25)]
+
 GRIDS: dict[str, list[Settings]] = {
+    "cnt": _CNT_GRID,  # 4: learning rate x batch, relative to the task's recipe
+    "cnt5": _CNT_GRID,
     "pgpe": _es_grid(True),  # 8: batch x stdev x ClipUp step
     "snes": _es_grid(False),  # 4: batch x stdev (SNES's own learning rates)
     "cem": _es_grid(False),
@@ -49,7 +67,7 @@ GRIDS: dict[str, list[Settings]] = {
     "reinforce": [ReinforceSettings(lr, sd) for lr in (1e-3, 3e-4) for sd in (0.05, 0.3)],
     "cnt_snes": [ESSettings(64, batch, sd) for batch in (32, 256) for sd in (0.002, 0.01)],  # SNES half
 }
-"""Each method's tuning grid (CNT and the oracle: the task's recipe, untuned)."""
+"""Each method's tuning grid (the oracle: the task's recipe, untuned)."""
 
 _ARM: dict[str, Settings] = {  # chosen by `--tune` on arm (docs/compare.md)
     "pgpe": ESSettings(64, 32, 0.01, 0.02), "snes": ESSettings(64, 32, 0.01), "cem": ESSettings(64, 32, 0.05),
@@ -63,7 +81,8 @@ DEFAULTS: dict[str, dict[str, Settings]] = {
 
 FALLBACK: dict[str, Settings] = {"pgpe": ESSettings(64, 32, 0.01, 0.005), "snes": ESSettings(64, 32, 0.01),
                                  "cem": ESSettings(64, 32, 0.01), "cmaes": ESSettings(64, 32, 0.01),
-                                 "reinforce": ReinforceSettings(), "cnt_snes": ESSettings(64, 32, 0.002)}
+                                 "reinforce": ReinforceSettings(), "cnt_snes": ESSettings(64, 32, 0.002),
+                                 "cnt": CNTSettings(), "cnt5": CNTSettings()}
 
 
 def default_settings(task: str, method: str) -> Settings:
@@ -71,14 +90,33 @@ def default_settings(task: str, method: str) -> Settings:
     return DEFAULTS.get(task, {}).get(method, FALLBACK.get(method))
 
 
-def train_cnt(ct: CompareTask, n: int, budget: int, seed: int, x_val: Tensor, points: int = 20) -> MethodRun:
-    """CNT with ``n`` networks and the task's recipe for ``budget // (n * batch)`` steps; the
-    curve is the best network's validation error, the result the best-validated network."""
-    batch = int(ct.recipe["batch_size"])
+def cnt_recipe(ct: CompareTask, settings: CNTSettings) -> dict[str, Any]:
+    """The task's CNT recipe with ``settings`` applied: ``lr``, ``lr_final`` and ``batch_size``."""
+    recipe = dict(ct.recipe)
+    recipe["lr"] = float(recipe["lr"]) * settings.lr_factor
+    recipe["lr_final"] = float(recipe.get("lr_final", 0.0)) * settings.lr_factor
+    recipe["batch_size"] = max(1, round(int(recipe["batch_size"]) * settings.batch_factor))
+    return recipe
+
+
+def settings_record(ct: CompareTask, settings: Settings) -> dict[str, Any]:
+    """What a row of ``results.json`` says a method ran with (CNT: the recipe it ended up with)."""
+    if isinstance(settings, CNTSettings):
+        return {**cnt_recipe(ct, settings), **dataclasses.asdict(settings)}
+    return dataclasses.asdict(settings) if settings is not None else dict(ct.recipe)
+
+
+def train_cnt(ct: CompareTask, n: int, budget: int, seed: int, x_val: Tensor, points: int = 20,
+              settings: CNTSettings | None = None) -> MethodRun:
+    """CNT with ``n`` networks and the task's recipe (``settings`` applied) for ``budget // (n *
+    batch)`` steps; the curve is the best network's validation error, the result the
+    best-validated network."""
+    recipe = cnt_recipe(ct, settings if settings is not None else CNTSettings())
+    batch = int(recipe["batch_size"])
     steps, every = max(1, budget // (n * batch)), max(1, budget // (n * batch) // points)
-    extra: dict[str, Any] = dict(ct.recipe)
+    extra: dict[str, Any] = dict(recipe)
     if ct.schedule is not None:
-        extra["lr_schedule"] = ct.schedule(steps, every)
+        extra["lr_schedule"] = ct.schedule(steps, every, recipe["lr"], recipe["lr_final"])
     if ct.val_score is not None:
         extra["val_score"] = ct.val_score(x_val)
     trainer = ct.task.trainer(n_networks=n, seed=seed, selection="best", quiet=True, **extra)
@@ -109,7 +147,8 @@ def train_oracle(ct: CompareTask, budget: int, seed: int, x_val: Tensor, points:
     tracker = Tracker(lambda m: ct.val_error(m, x_val), budget, points)
     tracker.measure(0, net)
     schedule, lr_final = ct.recipe.get("lr_schedule", "cosine"), ct.recipe["lr_final"]
-    lr_of: Callable[[int], float] = (ct.schedule(steps, max(1, steps // points)) if ct.schedule is not None
+    lr_of: Callable[[int], float] = (ct.schedule(steps, max(1, steps // points), lr, lr_final)
+                                     if ct.schedule is not None
                                      else lambda step: lr_at(step, steps, lr, schedule, lr_final, 0))  # CNT's
     for step in range(steps):
         for group in opt.param_groups:
@@ -126,12 +165,14 @@ def train_oracle(ct: CompareTask, budget: int, seed: int, x_val: Tensor, points:
 
 def train_cnt_es(ct: CompareTask, budget: int, seed: int, x_val: Tensor, settings: ESSettings,
                  points: int = 20) -> MethodRun:
-    """The combination: CNT (N = 3, the recipe) for half of ``budget``, then SNES for the rest,
+    """The combination: CNT (N = 3, its setting for the task) for half of ``budget``, then SNES for the rest,
     its search centred on CNT's best-validated network (stdev ``settings.stdev_init``).  The
     curve runs on: the ES half's evaluations and seconds follow CNT's.  The network reported is
     the better-validated of CNT's and the ES half's (the ES half keeps its start if it never
     improves on it)."""
-    first = train_cnt(ct, 3, budget // 2, seed, x_val, max(1, points // 2))
+    cnt = default_settings(ct.task.name, "cnt")
+    assert isinstance(cnt, CNTSettings)
+    first = train_cnt(ct, 3, budget // 2, seed, x_val, max(1, points // 2), cnt)
     start = first.network
 
     def from_cnt() -> nn.Module:
@@ -171,7 +212,9 @@ def run_method(ct: CompareTask, method: str, budget: int, seed: int, x_val: Tens
 
     t = ct.task
     if method in ("cnt", "cnt5"):
-        return train_cnt(ct, 3 if method == "cnt" else 5, budget, seed, x_val, points)
+        settings = settings if settings is not None else default_settings(t.name, method)
+        assert isinstance(settings, CNTSettings)
+        return train_cnt(ct, 3 if method == "cnt" else 5, budget, seed, x_val, points, settings)
     if method in SB3:
         return train_sb3_row(ct, method, seed)
     if method == "cnt_snes":

@@ -50,8 +50,9 @@ class CompareTask:
     val_score: Callable[[Tensor], Callable[[list[nn.Module]], list[float]]] | None = None
     """``x_val -> (networks -> scores)``, higher is better: the validation of every method (CNT's
     trainer keeps its networks by it); None: the critic's mean on ``x_val``."""
-    schedule: Callable[[int, int], Any] | None = None
-    """``(steps, eval_every) -> lr_schedule`` of CNT's trainer where the recipe's depends on them."""
+    schedule: Callable[[int, int, float, float], Any] | None = None
+    """``(steps, eval_every, lr, lr_final) -> lr_schedule`` of CNT's trainer where the recipe's
+    depends on the steps."""
     test_key: str = "mean"
     """The key of ``task.evaluate(net)`` that is the test metric."""
     sb3: bool = False
@@ -154,8 +155,8 @@ def _pendulum() -> CompareTask:
     def starts(n: int, seed: int) -> Tensor:  # reset-like states, as the pendulum experiment validates
         return pendulum.reset_states(n, torch.Generator().manual_seed(seed))
 
-    def schedule(steps: int, every: int) -> Any:
-        return pendulum.chunked_cosine(1e-3, 5e-5, every, steps)
+    def schedule(steps: int, every: int, lr: float, lr_final: float) -> Any:
+        return pendulum.chunked_cosine(lr, lr_final, every, steps)
 
     return CompareTask(pendulum.task(), "100-episode mean return (Pendulum-v1)",
                        {"lr": 1e-3, "batch_size": 256, "lr_final": 5e-5},
