@@ -36,7 +36,6 @@ DEFAULT_METHODS = METHODS[:8]
 """What ``--methods all`` runs (the combination and SB3 rows are asked for by name)."""
 
 
-
 @dataclass(frozen=True)
 class CNTSettings:
     """CNT's tuning knobs, relative to the task's recipe (its grid: :data:`GRIDS`)."""
@@ -110,11 +109,11 @@ def settings_record(ct: CompareTask, settings: Settings) -> dict[str, Any]:
 
 
 def train_cnt(ct: CompareTask, n: int, budget: int, seed: int, x_val: Tensor, points: int = 20,
-              settings: CNTSettings | None = None) -> MethodRun:
+              settings: CNTSettings = CNTSettings()) -> MethodRun:
     """CNT with ``n`` networks and the task's recipe (``settings`` applied) for ``budget // (n *
     batch)`` steps; the curve is the best network's validation error, the result the
     best-validated network."""
-    recipe = cnt_recipe(ct, settings if settings is not None else CNTSettings())
+    recipe = cnt_recipe(ct, settings)
     batch = int(recipe["batch_size"])
     steps, every = max(1, budget // (n * batch)), max(1, budget // (n * batch) // points)
     extra: dict[str, Any] = dict(recipe)
@@ -214,21 +213,19 @@ def run_method(ct: CompareTask, method: str, budget: int, seed: int, x_val: Tens
         return ct.val_error(net, x_val)
 
     t = ct.task
+    settings = settings if settings is not None else default_settings(t.name, method)
     if method in ("cnt", "cnt5"):
-        settings = settings if settings is not None else default_settings(t.name, method)
         assert isinstance(settings, CNTSettings)
         return train_cnt(ct, 3 if method == "cnt" else 5, budget, seed, x_val, points, settings)
     if method in SB3:
         return train_sb3_row(ct, method, seed)
     if method == "cnt_snes":
-        settings = settings if settings is not None else default_settings(t.name, method)
         assert isinstance(settings, ESSettings)
         return train_cnt_es(ct, budget, seed, x_val, settings, points)
     if method == "oracle":
         if not ct.differentiable:
             raise ValueError(f"the oracle needs a differentiable critic; {t.name}'s is not")
         return train_oracle(ct, budget, seed, x_val, points)
-    settings = settings if settings is not None else default_settings(t.name, method)
     if method in ALGORITHMS:
         assert isinstance(settings, ESSettings)
         return train_es(method, t.make_network, t.sample, t.critic, budget=budget,
