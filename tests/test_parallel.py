@@ -77,7 +77,7 @@ def _three(transport: Literal["socket", "ray"]) -> Iterator[RayCritic]:
     with RayCritic(RowCritic, actors=3, chunks_per_actor=2, transport=transport) as critic:
         assert critic.transport == transport
         yield critic
-    assert critic._handles == [None] * 3  # the with block ended the actors
+    assert critic.actor_handles == (None,) * 3  # the with block ended the actors
     with pytest.raises(RuntimeError, match="RayCritic is closed"):
         critic(torch.zeros(1, 1), torch.zeros(2, 1, 1))
 
@@ -141,7 +141,7 @@ def test_an_actor_killed_mid_call_is_restarted_and_its_chunks_retried(
     x, y = torch.randn(8, 2), torch.randn(3, 8, 2)
     x[:, 1] = SLEEP  # every chunk takes 0.5 s
     restarts, retries = three.stats.restarts, three.stats.retries
-    killer = threading.Timer(0.2, lambda: ray.kill(three._handles[1]))
+    killer = threading.Timer(0.2, lambda: ray.kill(three.actor_handles[1]))
     killer.start()
     got = three(x, y)
     killer.join()
@@ -153,7 +153,7 @@ def test_a_restarted_actor_gets_x_again_before_chunks_that_reuse_it(three: RayCr
     x, y = torch.randn(2, 2), torch.randn(12, 2, 2)  # 24 rows, 6 chunks of 4 >= B: x sent once per actor
     x[:, 1] = SLEEP
     restarts = three.stats.restarts
-    killer = threading.Timer(0.2, lambda: ray.kill(three._handles[2]))
+    killer = threading.Timer(0.2, lambda: ray.kill(three.actor_handles[2]))
     killer.start()
     got = three(x, y)
     killer.join()

@@ -55,11 +55,8 @@ from __future__ import annotations
 import inspect
 import logging
 import math
-import os
 import secrets
-import socket
 import time
-from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
@@ -67,67 +64,18 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from ._channel import TOKEN_BYTES, CriticRaised, Link, LinkDead, LinkTimeout, serve
+from ._channel import TOKEN_BYTES, CriticRaised, Link, LinkDead, LinkTimeout
 from ._extras import require_extra
+from ._ray_actor import PUT_BYTES, CriticFactory, Scorer, Wire, node_ip, unwire, wire
 from .core.critic import CriticError, critic_name
 
 __all__ = ["RayCritic", "CriticFactory"]
 
 log = logging.getLogger("cntrain")
 
-CriticFactory = Callable[[], Callable[[Tensor, Tensor], Tensor]]
-"""A picklable zero-argument callable that builds a critic (called once in every actor)."""
-
 _OPEN: set[int] = set()  # ids of the RayCritics not closed yet
 _STARTED: list[bool] = []  # [True] while Ray runs because a RayCritic started it
 Transport = Literal["auto", "socket", "ray"]
-PUT_BYTES = 100 * 1024  # x at least this large is ray.put once (Ray inlines smaller task arguments)
-
-
-class _Scorer:
-    """The Ray actor: one critic built by ``factory()``, scoring chunks of flattened rows, sent
-    as Ray calls (:meth:`score`) or, given a ``token``, over a socket it listens on
-    (:mod:`cntrain._channel`)."""
-
-    def __init__(self, factory: CriticFactory, token: bytes | None = None, driver_ip: str = "") -> None:
-        self.critic = factory()
-        if not callable(self.critic):
-            raise TypeError(f"the critic factory returned {type(self.critic).__name__}, not a critic")
-        self.address: tuple[str, int] | None = None
-        if token is not None:  # on the driver's node: loopback only; elsewhere the node's address
-            ip = _node_ip()
-            host = "127.0.0.1" if ip == driver_ip else ip
-            self.address = (host, serve(self.score_rows, token, host))
-
-    def where(self) -> tuple[str, tuple[str, int] | None]:
-        """``pid P on HOST`` (for error messages) and the socket's (host, port), if it listens."""
-        return f"pid {os.getpid()} on {socket.gethostname()}", self.address
-
-    def score(self, x_wire: Wire, offset: int, y_wire: Wire) -> Wire:
-        """:meth:`score_rows` as a Ray call."""
-        return _wire(self.score_rows(_unwire(x_wire), offset, _unwire(y_wire)))
-
-    def score_rows(self, x: np.ndarray, offset: int, y: np.ndarray) -> np.ndarray:
-        """One chunk of R rows: ``y: [R, *out]``, their inputs ``x[(offset + r) % len(x)]`` for
-        ``r < R`` (``x: [M, *in]``, all of it or just the chunk's rows) -> scores ``[R]`` from
-        ``critic(x_rows: [R, *in], y: [1, R, *out])``."""
-        rows = (offset + np.arange(len(y))) % len(x)
-        xt = torch.from_numpy(x[rows])  # fancy indexing copies: writable, the critic's own
-        yt = torch.from_numpy(np.array(y)).unsqueeze(0)  # [1, R, *out], a writable copy
-        with torch.no_grad():
-            s = self.critic(xt, yt)
-        if not isinstance(s, Tensor) or tuple(s.shape) != (1, len(y)) or not s.is_floating_point():
-            what = f"shape {tuple(s.shape)} {s.dtype}" if isinstance(s, Tensor) else type(s).__name__
-            r = len(y)
-            raise CriticError(f"critic {critic_name(self.critic)!r} returned {what} for a chunk called as "
-                              f"critic(x [{r}, ...], y [1, {r}, ...]); expected float scores [1, {r}]")
-        return np.ascontiguousarray(s.detach().cpu().numpy().reshape(-1))
-
-
-def _node_ip() -> str:
-    import ray
-
-    return str(ray.util.get_node_ip_address())
 
 
 @dataclass
@@ -155,23 +103,6 @@ class _Stats:
     restarts: int = 0
     retries: int = 0
     by_actor: list[int] = field(default_factory=list)  # rows scored per actor
-
-
-Wire = Any  # np.ndarray, or (dtype, shape, bytes) for a small one
-"""How an array travels: Ray serialises a small ``bytes`` object several times faster than a small
-numpy array (measured: ~0.2 vs ~0.9 ms a task argument here), while a large array goes through
-the object store and is read there without a copy."""
-
-
-def _wire(a: np.ndarray) -> Wire:
-    return (a.dtype.str, a.shape, a.tobytes()) if a.nbytes < PUT_BYTES else a
-
-
-def _unwire(w: Wire) -> np.ndarray:
-    if isinstance(w, tuple):
-        dtype, shape, data = w
-        return np.frombuffer(data, dtype=np.dtype(dtype)).reshape(shape)
-    return np.asarray(w)
 
 
 def _split(total: int, parts: int) -> list[int]:
@@ -264,7 +195,7 @@ class RayCritic:
         self.transport: Literal["socket", "ray"] = "ray" if transport == "ray" or client else "socket"
         self._auto = transport == "auto"
         self._token = secrets.token_bytes(TOKEN_BYTES)
-        self._remote = ray.remote(_Scorer).options(**(actor_options or {}))
+        self._remote = ray.remote(Scorer).options(**(actor_options or {}))
         self._handles: list[Any] = [None] * actors
         self._links: list[Link | None] = [None] * actors
         self._addresses: list[tuple[str, int] | None] = [None] * actors
@@ -291,7 +222,7 @@ class RayCritic:
         ray = self._ray
         token = self._token if self.transport == "socket" else None
         for i in which:
-            self._handles[i] = self._remote.remote(self.factory, token, _node_ip())
+            self._handles[i] = self._remote.remote(self.factory, token, node_ip())
             self._generation[i] += 1
         for i in which:
             try:
@@ -386,7 +317,7 @@ class RayCritic:
             parts, sent = self._call_sockets(chunks, xs, ys)
         else:
             shared = self._send(chunks, xs, ys)
-            parts = [_unwire(w) for w in self._gather(chunks, n * b)]
+            parts = [unwire(w) for w in self._gather(chunks, n * b)]
             sent = shared + sum(c.nbytes for c in chunks)
         scores = np.concatenate(parts) if parts else np.zeros(0, dtype=np.float32)
         st = self.stats
@@ -481,15 +412,15 @@ class RayCritic:
         b = len(xs)
         whole = sum(c.stop - c.start >= b for c in chunks)
         shared = whole > 1 and xs.nbytes >= PUT_BYTES
-        x_all = (self._ray.put(xs) if shared else _wire(xs)) if whole else None
+        x_all = (self._ray.put(xs) if shared else wire(xs)) if whole else None
         for c in sorted(chunks, key=lambda c: (c.piece, c.actor)):
             y_part = ys[c.start:c.stop]
             if c.stop - c.start >= b:
-                c.args = (x_all, c.start, _wire(y_part))
+                c.args = (x_all, c.start, wire(y_part))
                 c.nbytes = (0 if shared else xs.nbytes) + y_part.nbytes
             else:
                 x_rows = xs[np.arange(c.start, c.stop) % b]
-                c.args, c.nbytes = (_wire(x_rows), 0, _wire(y_part)), x_rows.nbytes + y_part.nbytes
+                c.args, c.nbytes = (wire(x_rows), 0, wire(y_part)), x_rows.nbytes + y_part.nbytes
             self._submit(c)
         return xs.nbytes if shared else 0
 
@@ -552,6 +483,12 @@ class RayCritic:
 
     def __repr__(self) -> str:
         return f"RayCritic({critic_name(self.factory)}, actors={self.actors})"
+
+    @property
+    def actor_handles(self) -> tuple[Any, ...]:
+        """The Ray actor of every slot (None once closed): to watch or kill one, e.g. to test a
+        critic's recovery; a killed actor is restarted on the next call that needs it."""
+        return tuple(self._handles)
 
 
 def _check_args(factory: Any, actors: Any, chunks_per_actor: Any, timeout_s: Any,
