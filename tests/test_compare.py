@@ -8,9 +8,9 @@ from pathlib import Path
 import pytest
 
 from cntrain.compare import main
-from cntrain.compare_methods import GRIDS, CNTSettings, cnt_recipe, run_method, settings_record
+from cntrain.compare_methods import DEFAULTS, GRIDS, CNTSettings, cnt_recipe, run_method, settings_record
 from cntrain.compare_report import evals_to_reach, results
-from cntrain.compare_tasks import build
+from cntrain.compare_tasks import TASKS, build
 
 
 @pytest.mark.parametrize("argv, message", [
@@ -75,6 +75,14 @@ def test_results_layout_on_a_tiny_budget(tmp_path: Path) -> None:
     assert (out / "table.md").read_text().count("\n| ") == 5  # header + 4 methods
     for png in ("curves_evals.png", "curves_wall.png"):
         assert (out / png).read_bytes()[:4] == b"\x89PNG"
+
+
+def test_every_saved_default_is_a_setting_its_grid_tried() -> None:
+    # the tuned defaults are copied by hand from --tune's results.json: a typo must not pass
+    for task, chosen in DEFAULTS.items():
+        assert task in TASKS
+        for method, setting in chosen.items():
+            assert setting in GRIDS[method], (task, method, setting)
 
 
 def test_cnt_grid_scales_the_recipe_and_keeps_the_budget() -> None:
