@@ -75,8 +75,9 @@ _ARM: dict[str, Settings] = {  # chosen by `--tune` on arm (docs/compare.md)
 DEFAULTS: dict[str, dict[str, Settings]] = {
     "arm": _ARM,
     "ik": _ARM,  # `--tune` on ik chose arm's settings for every method (docs/compare.md)
-    "drum": {"cnt": CNTSettings(1.0, 0.25), "snes": ESSettings(64, 32, 0.05),  # `--tune`: all but cnt_snes
-             "reinforce": ReinforceSettings(3e-4, 0.3), "pgpe": ESSettings(64, 32, 0.01, 0.02)},
+    "drum": {"cnt": CNTSettings(1.0, 0.25), "snes": ESSettings(64, 32, 0.05),  # `--tune`: every method
+             "reinforce": ReinforceSettings(3e-4, 0.3), "pgpe": ESSettings(64, 32, 0.01, 0.02),
+             "cnt_snes": ESSettings(64, 32, 0.01)},
     "pendulum": {"cnt": CNTSettings(), "snes": ESSettings(64, 32, 0.05),  # `--tune`: all but SB3
                  "reinforce": ReinforceSettings(1e-3, 0.3), "pgpe": ESSettings(64, 32, 0.01, 0.02)},
 }
