@@ -7,7 +7,8 @@ from pathlib import Path
 
 import pytest
 
-from cntrain.compare import main
+from cntrain.baselines.es import ESSettings
+from cntrain.compare import main, parse
 from cntrain.compare_methods import DEFAULTS, GRIDS, CNTSettings, cnt_recipe, run_method, settings_record
 from cntrain.compare_report import evals_to_reach, results
 from cntrain.compare_tasks import TASKS, build
@@ -21,6 +22,15 @@ from cntrain.compare_tasks import TASKS, build
     (["arm", "--budget", "huge"], "--budget must be quick or paper"),
     (["arm", "--seeds", "two"], "invalid int value"),
     (["arm", "--methods", "cnt,td3"], "need an environment"),
+    (["arm", "--methods", "snes", "--set", "snes"], "is not METHOD.FIELD=VALUE"),
+    (["arm", "--methods", "cnt", "--set", "snes.batch=4"], "'snes' is not among --methods"),
+    (["arm", "--methods", "snes", "--set", "snes.sigma=4"], "snes has fields popsize, batch"),
+    (["arm", "--methods", "oracle", "--set", "oracle.lr=1"], "oracle has no settings"),
+    (["arm", "--methods", "snes", "--set", "snes.batch=2.5"], "batch takes an integer"),
+    (["arm", "--methods", "snes", "--set", "snes.stdev_init=x"], "stdev_init takes a number"),
+    (["arm", "--methods", "snes", "--set", "snes.batch=0"], "batch must be a finite number > 0"),
+    (["arm", "--methods", "snes", "--set", "snes.stdev_init=nan"], "must be a finite number > 0"),
+    (["arm", "--methods", "snes", "--set", "snes.batch=4", "--tune"], "--set and --tune"),
 ])
 def test_bad_arguments_exit_2_with_one_line(argv: list[str], message: str, capsys: pytest.CaptureFixture[str],
                                             tmp_path: Path) -> None:
@@ -75,6 +85,26 @@ def test_results_layout_on_a_tiny_budget(tmp_path: Path) -> None:
     assert (out / "table.md").read_text().count("\n| ") == 5  # header + 4 methods
     for png in ("curves_evals.png", "curves_wall.png"):
         assert (out / png).read_bytes()[:4] == b"\x89PNG"
+
+
+def test_set_replaces_fields_of_the_saved_setting() -> None:
+    args = parse(["pendulum", "--methods", "cnt,snes,pgpe", "--set", "snes.stdev_init=0.1",
+                  "--set", "snes.batch=8", "--set", "cnt.lr_factor=3.333", "--set", "pgpe.center_lr=none"])
+    assert args.overrides == {"snes": ESSettings(64, 8, 0.1), "cnt": CNTSettings(3.333, 1.0),
+                              "pgpe": ESSettings(64, 32, 0.01, None)}  # pendulum's saved pgpe: step 0.02
+
+
+def test_a_set_setting_is_what_the_row_runs(tmp_path: Path) -> None:
+    out = tmp_path / "cmp"
+    budget = 3 * 256 * 8
+    assert main(["arm", "--methods", "cnt", "--set", "cnt.batch_factor=0.5", "--seeds", "1",
+                 "--budget-evals", str(budget), "--points", "2", "--n-val", "100", "--out", str(out),
+                 "--quiet"]) == 0
+    res = json.loads((out / "results.json").read_text())
+    row = res["rows"]["cnt"]
+    assert row["settings"]["batch_size"] == 128 and row["settings"]["batch_factor"] == 0.5
+    assert row["evals"] == budget  # 16 steps of 3 x 128
+    assert res["tuning"].startswith("--set cnt.batch_factor=0.5; otherwise saved defaults")
 
 
 def test_every_saved_default_is_a_setting_its_grid_tried() -> None:

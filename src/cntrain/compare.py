@@ -60,6 +60,9 @@ def _parser() -> _Parser:
     p.add_argument("--out", type=Path, default=None, help="output folder (default runs/compare-TASK)")
     p.add_argument("--tune", action="store_true",
                    help=f"tune every method's grid on seed {TUNE_SEED} first (else its saved defaults)")
+    p.add_argument("--set", action="append", default=[], metavar="METHOD.FIELD=VALUE", dest="sets",
+                   help="run METHOD with FIELD of its saved setting replaced (repeatable; e.g. "
+                        "snes.stdev_init=0.1, cnt.batch_factor=0.25); not with --tune")
     p.add_argument("--n-val", type=int, default=2000, help="validation inputs per seed")
     p.add_argument("--points", type=int, default=20, help="validation measurements per run")
     p.add_argument("--threads", type=int, default=1, help="torch threads per run (protocol: 1)")
@@ -98,9 +101,46 @@ def parse(argv: list[str]) -> argparse.Namespace:
     if not ct.sb3 and any(m in SB3 for m in methods):
         p.error(f"--methods: {', '.join(m for m in methods if m in SB3)} need an environment; "
                 f"{args.task} has none (pendulum has)")
+    try:
+        args.overrides = _overrides(args.sets, args.task, methods)
+    except ValueError as exc:
+        p.error(f"--set: {exc}")
+    if args.overrides and args.tune:
+        p.error("--set and --tune: a set method is not tuned; run one or the other")
     args.methods, args.compare_task = methods, ct
     args.out = args.out or Path(f"runs/compare-{args.task}")
     return args
+
+
+def _overrides(sets: list[str], task: str, methods: list[str]) -> dict[str, Any]:
+    """``METHOD.FIELD=VALUE`` items -> ``{method: its saved setting with those fields replaced}``
+    (``ValueError`` naming the item that is malformed, of a method not run, or out of range)."""
+    from .compare_methods import default_settings
+
+    out: dict[str, Any] = {}
+    for item in sets:
+        name, eq, text = item.partition("=")
+        method, dot, key = name.partition(".")
+        if not (eq and dot and key and text):
+            raise ValueError(f"{item!r} is not METHOD.FIELD=VALUE")
+        if method not in methods:
+            raise ValueError(f"{item!r}: {method!r} is not among --methods")
+        base = out.get(method, default_settings(task, method))
+        fields = {f.name: f for f in dataclasses.fields(base)} if dataclasses.is_dataclass(base) else {}
+        if key not in fields:
+            have = "fields " + ", ".join(fields) if fields else "no settings"
+            raise ValueError(f"{item!r}: {method} has {have}")
+        old = getattr(base, key)
+        kind = "an integer" if isinstance(old, int) else "a number"
+        try:
+            value: Any = None if text.lower() == "none" and "None" in str(fields[key].type) else (
+                int(text) if isinstance(old, int) else float(text))
+        except ValueError:
+            raise ValueError(f"{item!r}: {key} takes {kind}") from None
+        if value is not None and not (math.isfinite(value) and value > 0):
+            raise ValueError(f"{item!r}: {key} must be a finite number > 0")
+        out[method] = dataclasses.replace(base, **{key: value})  # type: ignore[type-var]
+    return out
 
 
 def _log(args: argparse.Namespace, msg: str) -> None:
@@ -201,7 +241,8 @@ def run(args: argparse.Namespace, command: str) -> dict[str, Any]:
     ct = args.compare_task
     budget = args.budget_evals or ct.budget(args.budget)
     tuning: dict[str, Any] = {}
-    chosen: dict[str, Any] = {m: default_settings(ct.task.name, m) for m in args.methods}
+    chosen: dict[str, Any] = {m: args.overrides.get(m, default_settings(ct.task.name, m))
+                              for m in args.methods}
     with contextlib.ExitStack() as stack:  # --jobs: one pool of fresh interpreters for every run
         pool = None if args.jobs == 1 else stack.enter_context(concurrent.futures.ProcessPoolExecutor(
             args.jobs, mp_context=multiprocessing.get_context("spawn")))
@@ -209,7 +250,9 @@ def run(args: argparse.Namespace, command: str) -> dict[str, Any]:
     name = args.budget if args.budget_evals is None else "custom"  # --budget-evals: no preset
     res = results(ct.task.name, name, budget, ct.metric, rows, PEERS, higher_is_better=ct.higher_is_better,
                   seeds=args.seeds,
-                  tuning=tuning or "saved defaults (compare_methods.DEFAULTS)", machine=machine(),
+                  tuning=tuning or "; ".join([*(f"--set {x}" for x in args.sets),
+                                              "otherwise saved defaults (compare_methods.DEFAULTS)"]),
+                  machine=machine(),
                   command=command)
     res["jobs"] = args.jobs
     write_json(args.out / "results.json", res)
