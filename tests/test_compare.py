@@ -31,6 +31,9 @@ from cntrain.compare_tasks import TASKS, build
     (["arm", "--methods", "snes", "--set", "snes.batch=0"], "batch must be a finite number > 0"),
     (["arm", "--methods", "snes", "--set", "snes.stdev_init=nan"], "must be a finite number > 0"),
     (["arm", "--methods", "snes", "--set", "snes.batch=4", "--tune"], "--set and --tune"),
+    (["arm", "--methods", "pgpe", "--set", "pgpe.popsize=63"], "popsize must be >= 2 and even"),
+    (["arm", "--methods", "cem", "--set", "cem.popsize=1"], "popsize must be >= 2"),
+    (["arm", "--methods", "reinforce", "--set", "reinforce.batch=1"], "batch must be >= 2"),
 ])
 def test_bad_arguments_exit_2_with_one_line(argv: list[str], message: str, capsys: pytest.CaptureFixture[str],
                                             tmp_path: Path) -> None:

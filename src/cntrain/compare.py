@@ -139,7 +139,14 @@ def _overrides(sets: list[str], task: str, methods: list[str]) -> dict[str, Any]
             raise ValueError(f"{item!r}: {key} takes {kind}") from None
         if value is not None and not (math.isfinite(value) and value > 0):
             raise ValueError(f"{item!r}: {key} must be a finite number > 0")
-        out[method] = dataclasses.replace(base, **{key: value})  # type: ignore[type-var]
+        setting = dataclasses.replace(base, **{key: value})  # type: ignore[type-var]
+        popsize, batch = getattr(setting, "popsize", 2), getattr(setting, "batch", 2)
+        if popsize < 2 or (method == "pgpe" and popsize % 2):
+            raise ValueError(f"{item!r}: popsize must be >= 2" + (" and even (PGPE samples symmetric "
+                                                                 "pairs)" if method == "pgpe" else ""))
+        if method == "reinforce" and batch < 2:
+            raise ValueError(f"{item!r}: REINFORCE's batch must be >= 2 (its advantages are normalised)")
+        out[method] = setting
     return out
 
 
