@@ -82,6 +82,10 @@ DEFAULTS: dict[str, dict[str, Settings]] = {
            "pgpe": ESSettings(64, 32, 0.01, 0.02), "snes": ESSettings(64, 32, 0.01),
            "cem": ESSettings(64, 256, 0.01), "cmaes": ESSettings(64, 32, 0.01),
            "reinforce": ReinforceSettings(3e-4, 0.3)},
+    "griewank": {"cnt": CNTSettings(0.3, 1.0), "cnt5": CNTSettings(0.3, 1.0),  # `--tune`: every method run
+                 "pgpe": ESSettings(64, 32, 0.01, 0.02), "snes": ESSettings(64, 32, 0.01),
+                 "cem": ESSettings(64, 256, 0.05), "cmaes": ESSettings(64, 32, 0.01),
+                 "reinforce": ReinforceSettings(3e-4, 0.3)},
     "pendulum": {"cnt": CNTSettings(), "snes": ESSettings(64, 32, 0.05),  # `--tune`: every method run but SB3
                  "reinforce": ReinforceSettings(1e-3, 0.3), "pgpe": ESSettings(64, 32, 0.01, 0.02),
                  "cnt_snes": ESSettings(64, 32, 0.002)},
