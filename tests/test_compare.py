@@ -32,7 +32,13 @@ from cntrain.compare_tasks import TASKS, build
     (["arm", "--methods", "snes", "--set", "snes.stdev_init=nan"], "must be a finite number > 0"),
     (["arm", "--methods", "snes", "--set", "snes.batch=4", "--tune"], "--set and --tune"),
     (["arm", "--methods", "pgpe", "--set", "pgpe.popsize=63"], "popsize must be >= 2 and even"),
-    (["arm", "--methods", "cem", "--set", "cem.popsize=1"], "popsize must be >= 2"),
+    (["arm", "--methods", "cem", "--set", "cem.popsize=4"], "popsize must be >= 8 (its parents"),
+    (["arm", "--methods", "cem", "--set", "cem.center_lr=0.1"], "cem has fields popsize, batch, stdev_init"),
+    (["arm", "--methods", "pgpe", "--set", "pgpe.center_lr=fast"], "center_lr takes a number or none"),
+    (["arm", "--methods", "snes", "--set", "snes.batch=8", "--set", "snes.batch=16"], "snes.batch is given"),
+    (["arm", "--methods", "snes", "--set", "snes.batch=100000"], "scores 6,400,000 outputs, more than"),
+    (["arm", "--methods", "cnt", "--budget-evals", "1000", "--set", "cnt.batch_factor=2"],
+     "one step of cnt scores 1,536 outputs"),
     (["arm", "--methods", "reinforce", "--set", "reinforce.batch=1"], "batch must be >= 2"),
 ])
 def test_bad_arguments_exit_2_with_one_line(argv: list[str], message: str, capsys: pytest.CaptureFixture[str],
@@ -106,7 +112,7 @@ def test_a_set_setting_is_what_the_row_runs(tmp_path: Path) -> None:
     res = json.loads((out / "results.json").read_text())
     row = res["rows"]["cnt"]
     assert row["settings"]["batch_size"] == 128 and row["settings"]["batch_factor"] == 0.5
-    assert row["evals"] == budget  # 16 steps of 3 x 128
+    assert row["evals"] == budget and row["info"]["steps"] == 16  # 16 steps of 3 x 128
     assert res["tuning"].startswith("--set cnt.batch_factor=0.5; otherwise saved defaults")
 
 

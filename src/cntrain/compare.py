@@ -102,7 +102,7 @@ def parse(argv: list[str]) -> argparse.Namespace:
         p.error(f"--methods: {', '.join(m for m in methods if m in SB3)} need an environment; "
                 f"{args.task} has none (pendulum has)")
     try:
-        args.overrides = _overrides(args.sets, args.task, methods)
+        args.overrides = _overrides(args.sets, ct, methods, args.budget_evals or ct.budget(args.budget))
     except ValueError as exc:
         p.error(f"--set: {exc}")
     if args.overrides and args.tune:
@@ -112,12 +112,14 @@ def parse(argv: list[str]) -> argparse.Namespace:
     return args
 
 
-def _overrides(sets: list[str], task: str, methods: list[str]) -> dict[str, Any]:
+def _overrides(sets: list[str], ct: CompareTask, methods: list[str], budget: int) -> dict[str, Any]:
     """``METHOD.FIELD=VALUE`` items -> ``{method: its saved setting with those fields replaced}``
-    (``ValueError`` naming the item that is malformed, of a method not run, or out of range)."""
+    (``ValueError`` naming the item that is malformed, of a method not run, given twice, out of
+    range, or too large for one step or generation of the ``budget``)."""
     from .compare_methods import default_settings
 
     out: dict[str, Any] = {}
+    seen: set[str] = set()
     for item in sets:
         name, eq, text = item.partition("=")
         method, dot, key = name.partition(".")
@@ -125,29 +127,55 @@ def _overrides(sets: list[str], task: str, methods: list[str]) -> dict[str, Any]
             raise ValueError(f"{item!r} is not METHOD.FIELD=VALUE")
         if method not in methods:
             raise ValueError(f"{item!r}: {method!r} is not among --methods")
-        base = out.get(method, default_settings(task, method))
-        fields = {f.name: f for f in dataclasses.fields(base)} if dataclasses.is_dataclass(base) else {}
+        if name in seen:
+            raise ValueError(f"{item!r}: {name} is given twice")
+        seen.add(name)
+        base = out.get(method, default_settings(ct.task.name, method))
+        fields = {f.name: str(f.type) for f in dataclasses.fields(base)} if base is not None else {}
+        if method in ("cem", "cmaes"):
+            fields.pop("center_lr", None)  # they have no centre learning rate
         if key not in fields:
             have = "fields " + ", ".join(fields) if fields else "no settings"
             raise ValueError(f"{item!r}: {method} has {have}")
-        old = getattr(base, key)
-        kind = "an integer" if isinstance(old, int) else "a number"
-        try:
-            value: Any = None if text.lower() == "none" and "None" in str(fields[key].type) else (
-                int(text) if isinstance(old, int) else float(text))
-        except ValueError:
-            raise ValueError(f"{item!r}: {key} takes {kind}") from None
-        if value is not None and not (math.isfinite(value) and value > 0):
-            raise ValueError(f"{item!r}: {key} must be a finite number > 0")
-        setting = dataclasses.replace(base, **{key: value})  # type: ignore[type-var]
-        popsize, batch = getattr(setting, "popsize", 2), getattr(setting, "batch", 2)
-        if popsize < 2 or (method == "pgpe" and popsize % 2):
-            raise ValueError(f"{item!r}: popsize must be >= 2" + (" and even (PGPE samples symmetric "
-                                                                 "pairs)" if method == "pgpe" else ""))
-        if method == "reinforce" and batch < 2:
-            raise ValueError(f"{item!r}: REINFORCE's batch must be >= 2 (its advantages are normalised)")
-        out[method] = setting
+        out[method] = dataclasses.replace(base, **{key: _value(item, key, text, fields[key])})  # type: ignore
+        _fits(item, method, out[method], ct, budget)
     return out
+
+
+def _value(item: str, key: str, text: str, annotation: str) -> int | float | None:
+    """``text`` as the field's type (``int``, ``float``, ``float | None``), > 0 and finite."""
+    integer, nullable = annotation.startswith("int"), "None" in annotation
+    if nullable and text.lower() == "none":
+        return None
+    try:
+        value = int(text) if integer else float(text)
+    except ValueError:
+        kind = ("an integer" if integer else "a number") + (" or none" if nullable else "")
+        raise ValueError(f"{item!r}: {key} takes {kind}") from None
+    if not (math.isfinite(value) and value > 0):
+        raise ValueError(f"{item!r}: {key} must be a finite number > 0")
+    return value
+
+
+def _fits(item: str, method: str, setting: Any, ct: CompareTask, budget: int) -> None:
+    """A set ``setting`` that cannot run: too small a population or batch, or one step or
+    generation more than the ``budget`` (``ValueError`` naming ``item``)."""
+    from .compare_methods import CNTSettings, cnt_recipe
+
+    popsize = getattr(setting, "popsize", None)
+    least = 8 if method == "cem" else 2  # CEM's parents are the best quarter
+    if popsize is not None and (popsize < least or (method == "pgpe" and popsize % 2)):
+        why = {"cem": " (its parents are the best quarter)", "pgpe": " and even (PGPE samples pairs)"}
+        raise ValueError(f"{item!r}: popsize must be >= {least}{why.get(method, '')}")
+    if method == "reinforce" and setting.batch < 2:
+        raise ValueError(f"{item!r}: REINFORCE's batch must be >= 2 (its advantages are normalised)")
+    if isinstance(setting, CNTSettings):
+        rows = (3 if method == "cnt" else 5) * int(cnt_recipe(ct, setting)["batch_size"])
+    else:
+        rows = (popsize or 1) * setting.batch
+    if rows > budget:
+        raise ValueError(f"{item!r}: one step of {method} scores {rows:,} outputs, more than the budget "
+                         f"of {budget:,} evaluations; lower it or raise --budget-evals")
 
 
 def _log(args: argparse.Namespace, msg: str) -> None:
@@ -258,7 +286,8 @@ def run(args: argparse.Namespace, command: str) -> dict[str, Any]:
     res = results(ct.task.name, name, budget, ct.metric, rows, PEERS, higher_is_better=ct.higher_is_better,
                   seeds=args.seeds,
                   tuning=tuning or "; ".join([*(f"--set {x}" for x in args.sets),
-                                              "otherwise saved defaults (compare_methods.DEFAULTS)"]),
+                                              ("otherwise " if args.sets else "") + "saved defaults "
+                                              "(compare_methods.DEFAULTS, else FALLBACK)"]),
                   machine=machine(),
                   command=command)
     res["jobs"] = args.jobs
