@@ -86,7 +86,9 @@ DEFAULTS: dict[str, dict[str, Settings]] = {
                  "pgpe": ESSettings(64, 32, 0.01, 0.02), "snes": ESSettings(64, 32, 0.01),
                  "cem": ESSettings(64, 256, 0.05), "cmaes": ESSettings(64, 32, 0.01),
                  "reinforce": ReinforceSettings(3e-4, 0.3)},
-    "pendulum": {"cnt": CNTSettings(), "snes": ESSettings(64, 32, 0.05),  # `--tune`: every method run but SB3
+    "pendulum": {"cnt": CNTSettings(), "cnt5": CNTSettings(1.0, 0.25),  # `--tune`: every method run but SB3
+                 "snes": ESSettings(64, 32, 0.05), "cem": ESSettings(64, 256, 0.05),
+                 "cmaes": ESSettings(64, 32, 0.01),
                  "reinforce": ReinforceSettings(1e-3, 0.3), "pgpe": ESSettings(64, 32, 0.01, 0.02),
                  "cnt_snes": ESSettings(64, 32, 0.002)},
 }
