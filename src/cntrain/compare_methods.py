@@ -75,9 +75,10 @@ _ARM: dict[str, Settings] = {  # chosen by `--tune` on arm (docs/compare.md)
 DEFAULTS: dict[str, dict[str, Settings]] = {
     "arm": _ARM,
     "ik": _ARM,  # `--tune` on ik chose arm's settings for every method (docs/compare.md)
-    "drum": {"cnt": CNTSettings(1.0, 0.25), "snes": ESSettings(64, 32, 0.05),  # `--tune`: every method run
-             "reinforce": ReinforceSettings(3e-4, 0.3), "pgpe": ESSettings(64, 32, 0.01, 0.02),
-             "cnt_snes": ESSettings(64, 32, 0.01)},
+    "drum": {"cnt": CNTSettings(1.0, 0.25), "cnt5": CNTSettings(1.0, 0.25),  # `--tune`: every method
+             "snes": ESSettings(64, 32, 0.05), "cem": ESSettings(64, 32, 0.05),
+             "cmaes": ESSettings(64, 32, 0.05), "reinforce": ReinforceSettings(3e-4, 0.3),
+             "pgpe": ESSettings(64, 32, 0.01, 0.02), "cnt_snes": ESSettings(64, 32, 0.01)},
     "fk": {"cnt": CNTSettings(1.0, 0.25), "cnt5": CNTSettings(1.0, 0.25),  # `--tune`: every method run
            "pgpe": ESSettings(64, 32, 0.01, 0.02), "snes": ESSettings(64, 32, 0.01),
            "cem": ESSettings(64, 256, 0.01), "cmaes": ESSettings(64, 32, 0.01),
