@@ -158,21 +158,22 @@ def _value(item: str, key: str, text: str, annotation: str) -> int | float | Non
 
 
 def _fits(item: str, method: str, setting: Any, ct: CompareTask, budget: int) -> None:
-    """A set ``setting`` that cannot run: too small a population or batch, or one step or
-    generation more than the ``budget`` (``ValueError`` naming ``item``)."""
+    """A set ``setting`` that cannot run (the trainers' own checks) or whose one step or
+    generation is more than the ``budget`` (``ValueError`` naming ``item``)."""
+    from .baselines import es, reinforce
     from .compare_methods import CNTSettings, cnt_recipe
 
-    popsize = getattr(setting, "popsize", None)
-    least = 8 if method == "cem" else 2  # CEM's parents are the best quarter
-    if popsize is not None and (popsize < least or (method == "pgpe" and popsize % 2)):
-        why = {"cem": " (its parents are the best quarter)", "pgpe": " and even (PGPE samples pairs)"}
-        raise ValueError(f"{item!r}: popsize must be >= {least}{why.get(method, '')}")
-    if method == "reinforce" and setting.batch < 2:
-        raise ValueError(f"{item!r}: REINFORCE's batch must be >= 2 (its advantages are normalised)")
+    try:
+        if isinstance(setting, es.ESSettings):
+            es.check_settings("snes" if method == "cnt_snes" else method, setting)  # type: ignore[arg-type]
+        elif isinstance(setting, reinforce.ReinforceSettings):
+            reinforce.check_settings(setting)
+    except ValueError as exc:
+        raise ValueError(f"{item!r}: {exc}") from None
     if isinstance(setting, CNTSettings):
         rows = (3 if method == "cnt" else 5) * int(cnt_recipe(ct, setting)["batch_size"])
-    else:
-        rows = (popsize or 1) * setting.batch
+    else:  # an ES generation or a REINFORCE step
+        rows = getattr(setting, "popsize", 1) * setting.batch
     if rows > budget:
         raise ValueError(f"{item!r}: one step of {method} scores {rows:,} outputs, more than the budget "
                          f"of {budget:,} evaluations; lower it or raise --budget-evals")

@@ -24,7 +24,7 @@ from torch.nn.utils import parameters_to_vector, vector_to_parameters
 from .._extras import require_extra
 from ..compare_core import CountedCritic, MethodRun, Tracker
 
-__all__ = ["ALGORITHMS", "SEPARABLE_ABOVE", "ESSettings", "PopulationForward", "train_es"]
+__all__ = ["ALGORITHMS", "SEPARABLE_ABOVE", "ESSettings", "PopulationForward", "check_settings", "train_es"]
 
 Algorithm = Literal["pgpe", "snes", "cem", "cmaes"]
 ALGORITHMS: tuple[Algorithm, ...] = ("pgpe", "snes", "cem", "cmaes")
@@ -109,6 +109,17 @@ def _searcher(algorithm: Algorithm, problem: Any, s: ESSettings, center: Tensor)
     raise ValueError(f"unknown ES algorithm {algorithm!r}; choose one of {ALGORITHMS}")
 
 
+def check_settings(algorithm: Algorithm, s: ESSettings) -> None:
+    """``ValueError`` unless ``algorithm`` can run ``s``: popsize >= 2 (CEM: >= 8, its parents are
+    the best quarter; PGPE: even, it samples symmetric pairs), batch >= 1, stdev_init > 0."""
+    least = 8 if algorithm == "cem" else 2
+    if s.popsize < least or (algorithm == "pgpe" and s.popsize % 2):
+        why = {"cem": " (its parents are the best quarter)", "pgpe": " and even (PGPE samples pairs)"}
+        raise ValueError(f"popsize must be >= {least}{why.get(algorithm, '')}, got {s.popsize}")
+    if s.batch < 1 or not s.stdev_init > 0:
+        raise ValueError(f"ES settings need batch >= 1 and stdev_init > 0: {s}")
+
+
 def train_es(
     algorithm: Algorithm, make_network: Callable[[], nn.Module],
     sample: Callable[[int, torch.Generator], Tensor],
@@ -121,8 +132,7 @@ def train_es(
     Returns the best-validated centre of the search distribution (measured about ``points`` times)."""
     evotorch = require_extra("evotorch", "peers", f"the {algorithm} baseline")
     s = settings
-    if s.popsize < 2 or s.batch < 1 or not s.stdev_init > 0:
-        raise ValueError(f"ES settings need popsize >= 2, batch >= 1, stdev_init > 0: {s}")
+    check_settings(algorithm, s)
     with torch.random.fork_rng(devices=[]):
         torch.manual_seed(seed)
         net = make_network()

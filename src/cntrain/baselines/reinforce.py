@@ -20,7 +20,7 @@ from torch import Tensor, nn
 from ..compare_core import CountedCritic, MethodRun, Tracker
 from ..nets import mlp
 
-__all__ = ["ReinforceSettings", "train_reinforce"]
+__all__ = ["ReinforceSettings", "check_settings", "train_reinforce"]
 
 
 @dataclass(frozen=True)
@@ -37,6 +37,14 @@ class ReinforceSettings:
     """Adam learning rate of the baseline."""
 
 
+def check_settings(s: ReinforceSettings) -> None:
+    """``ValueError`` unless REINFORCE can run ``s``: batch >= 2 (its advantages are normalised per
+    batch), rates and std > 0."""
+    if s.batch < 2 or not (s.lr > 0 and s.std_init > 0 and s.baseline_lr > 0):
+        raise ValueError(f"REINFORCE settings: batch must be >= 2 (its advantages are normalised per "
+                         f"batch) and the rates and std > 0: {s}")
+
+
 def train_reinforce(
     make_network: Callable[[], nn.Module], sample: Callable[[int, torch.Generator], Tensor],
     critic: Callable[[Tensor, Tensor], Tensor], *, budget: int, settings: ReinforceSettings, seed: int,
@@ -45,8 +53,7 @@ def train_reinforce(
     """``budget // batch`` policy-gradient steps from a fresh ``make_network()`` (seeded by ``seed``);
     ``score(net)``: validation error.  Returns the best-validated mean network."""
     s = settings
-    if s.batch < 2 or not (s.lr > 0 and s.std_init > 0 and s.baseline_lr > 0):
-        raise ValueError(f"REINFORCE settings need batch >= 2 and positive rates and std: {s}")
+    check_settings(s)
     gen = torch.Generator().manual_seed(seed)
     probe = sample(s.batch, gen)
     with torch.random.fork_rng(devices=[]):
