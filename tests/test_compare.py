@@ -9,7 +9,15 @@ import pytest
 
 from cntrain.baselines.es import ESSettings
 from cntrain.compare import main, parse
-from cntrain.compare_methods import DEFAULTS, GRIDS, CNTSettings, cnt_recipe, run_method, settings_record
+from cntrain.compare_methods import (
+    DEFAULTS,
+    EXTENDED,
+    GRIDS,
+    CNTSettings,
+    cnt_recipe,
+    run_method,
+    settings_record,
+)
 from cntrain.compare_report import evals_to_reach, results
 from cntrain.compare_tasks import TASKS, build
 
@@ -100,7 +108,7 @@ def test_set_replaces_fields_of_the_saved_setting() -> None:
     args = parse(["pendulum", "--methods", "cnt,snes,pgpe", "--set", "snes.stdev_init=0.1",
                   "--set", "snes.batch=8", "--set", "cnt.lr_factor=3.333", "--set", "pgpe.center_lr=none"])
     assert args.overrides == {"snes": ESSettings(64, 8, 0.1), "cnt": CNTSettings(3.333, 1.0),
-                              "pgpe": ESSettings(64, 32, 0.01, None)}  # pendulum's saved pgpe: step 0.02
+                              "pgpe": ESSettings(64, 4, 0.002, None)}  # pendulum's saved pgpe: step 0.02
 
 
 def test_a_set_setting_is_what_the_row_runs(tmp_path: Path) -> None:
@@ -121,7 +129,24 @@ def test_every_saved_default_is_a_setting_its_grid_tried() -> None:
     for task, chosen in DEFAULTS.items():
         assert task in TASKS
         for method, setting in chosen.items():
-            assert setting in GRIDS[method], (task, method, setting)
+            tried = GRIDS[method] + EXTENDED.get(task, {}).get(method, [])
+            assert setting in tried, (task, method, setting)
+
+
+def test_extended_settings_lie_past_their_grid_and_are_valid() -> None:
+    from cntrain.baselines import es, reinforce
+
+    for task, methods in EXTENDED.items():
+        assert task in TASKS
+        for method, tried in methods.items():
+            assert len(set(tried)) == len(tried) and not set(tried) & set(GRIDS[method]), (task, method)
+            for setting in tried:
+                if isinstance(setting, es.ESSettings):
+                    es.check_settings(method, setting)
+                elif isinstance(setting, reinforce.ReinforceSettings):
+                    reinforce.check_settings(setting)
+                else:
+                    assert isinstance(setting, CNTSettings) and setting.lr_factor > 0 < setting.batch_factor
 
 
 def test_cnt_grid_scales_the_recipe_and_keeps_the_budget() -> None:

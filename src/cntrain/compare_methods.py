@@ -22,8 +22,9 @@ from .compare_core import CountedCritic, MethodRun, Tracker
 from .compare_tasks import CompareTask
 from .core.schedule import lr_at
 
-__all__ = ["DEFAULTS", "DEFAULT_METHODS", "GRIDS", "METHODS", "PEERS", "SB3", "CNTSettings", "cnt_recipe",
-           "run_method", "settings_record", "train_cnt", "train_cnt_es", "train_oracle", "train_sb3_row"]
+__all__ = ["DEFAULTS", "DEFAULT_METHODS", "EXTENDED", "GRIDS", "METHODS", "PEERS", "SB3", "CNTSettings",
+           "cnt_recipe", "run_method", "settings_record", "train_cnt", "train_cnt_es", "train_oracle",
+           "train_sb3_row"]
 
 METHODS = ("cnt", "cnt5", "pgpe", "snes", "cem", "cmaes", "reinforce", "oracle", "cnt_snes",
            "ddpg", "td3", "sac")
@@ -68,6 +69,24 @@ GRIDS: dict[str, list[Settings]] = {
 }
 """Each method's tuning grid (the oracle: the task's recipe, untuned)."""
 
+EXTENDED: dict[str, dict[str, list[Settings]]] = {  # docs/compare.md, the pendulum's ablation parts 1-2
+    "pendulum": {
+        "cnt": [CNTSettings(1.0, 4.0), CNTSettings(3.333, 1.0), CNTSettings(3.333, 4.0)],
+        "cnt5": [CNTSettings(1.0, 0.0625), CNTSettings(3.333, 0.25)],
+        "reinforce": [ReinforceSettings(1e-3, 1.8), ReinforceSettings(3.333e-3, 0.3),
+                      ReinforceSettings(3.333e-3, 1.8)],
+        "pgpe": [ESSettings(64, b, sd, lr) for b, sd, lr in (
+            (4, 0.01, 0.02), (4, 0.002, 0.02), (4, 0.01, 0.08), (4, 0.002, 0.08),
+            (32, 0.002, 0.02), (32, 0.01, 0.08), (32, 0.002, 0.08))],
+        "snes": [ESSettings(64, 4, 0.05), ESSettings(64, 32, 0.25)],
+        "cem": [ESSettings(64, 2048, 0.05), ESSettings(64, 256, 0.25), ESSettings(64, 2048, 0.25)],
+        "cmaes": [ESSettings(64, 4, 0.01), ESSettings(64, 32, 0.002), ESSettings(64, 4, 0.002)],
+    },
+}
+"""Settings tried past the edges of :data:`GRIDS` (one grid step further out, on the tuning seed),
+per task and method; a default may be one of these where it beat the grid's choice.  Two
+combinations of the rule were not run, for lack of machine time (docs/compare.md)."""
+
 _ARM: dict[str, Settings] = {  # chosen by `--tune` on arm (docs/compare.md)
     "pgpe": ESSettings(64, 32, 0.01, 0.02), "snes": ESSettings(64, 32, 0.01), "cem": ESSettings(64, 32, 0.05),
     "cmaes": ESSettings(64, 32, 0.01), "reinforce": ReinforceSettings(1e-3, 0.3),
@@ -87,11 +106,11 @@ DEFAULTS: dict[str, dict[str, Settings]] = {
                  "pgpe": ESSettings(64, 32, 0.01, 0.02), "snes": ESSettings(64, 32, 0.01),
                  "cem": ESSettings(64, 256, 0.05), "cmaes": ESSettings(64, 32, 0.01),
                  "reinforce": ReinforceSettings(3e-4, 0.3)},
-    "pendulum": {"cnt": CNTSettings(), "cnt5": CNTSettings(1.0, 0.25),  # `--tune`: every method run but SB3
-                 "snes": ESSettings(64, 32, 0.05), "cem": ESSettings(64, 256, 0.05),
-                 "cmaes": ESSettings(64, 32, 0.01),
-                 "reinforce": ReinforceSettings(1e-3, 0.3), "pgpe": ESSettings(64, 32, 0.01, 0.02),
-                 "cnt_snes": ESSettings(64, 32, 0.002)},
+    "pendulum": {"cnt": CNTSettings(), "snes": ESSettings(64, 32, 0.05),  # `--tune`: every method run but SB3
+                 "reinforce": ReinforceSettings(1e-3, 0.3), "cnt_snes": ESSettings(64, 32, 0.002),
+                 # these four beat their grid's choice one step past its edges (EXTENDED)
+                 "cnt5": CNTSettings(3.333, 0.25), "pgpe": ESSettings(64, 4, 0.002, 0.02),
+                 "cem": ESSettings(64, 2048, 0.25), "cmaes": ESSettings(64, 4, 0.01)},
 }
 """Tuned settings per task and method (``--tune`` on its tuning seed); missing: :data:`FALLBACK`."""
 
