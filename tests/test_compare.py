@@ -14,6 +14,7 @@ from cntrain.compare_methods import (
     EXTENDED,
     GRIDS,
     CNTSettings,
+    check_method_settings,
     cnt_recipe,
     run_method,
     settings_record,
@@ -134,19 +135,13 @@ def test_every_saved_default_is_a_setting_its_grid_tried() -> None:
 
 
 def test_extended_settings_lie_past_their_grid_and_are_valid() -> None:
-    from cntrain.baselines import es, reinforce
-
     for task, methods in EXTENDED.items():
         assert task in TASKS
         for method, tried in methods.items():
             assert len(set(tried)) == len(tried) and not set(tried) & set(GRIDS[method]), (task, method)
             for setting in tried:
-                if isinstance(setting, es.ESSettings):
-                    es.check_settings(method, setting)
-                elif isinstance(setting, reinforce.ReinforceSettings):
-                    reinforce.check_settings(setting)
-                else:
-                    assert isinstance(setting, CNTSettings) and setting.lr_factor > 0 < setting.batch_factor
+                assert setting is not None
+                check_method_settings(method, setting)  # raises where the method could not run it
 
 
 def test_cnt_grid_scales_the_recipe_and_keeps_the_budget() -> None:

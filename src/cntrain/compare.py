@@ -160,14 +160,10 @@ def _value(item: str, key: str, text: str, annotation: str) -> int | float | Non
 def _fits(item: str, method: str, setting: Any, ct: CompareTask, budget: int) -> None:
     """A set ``setting`` that cannot run (the trainers' own checks) or whose one step or
     generation is more than the ``budget`` (``ValueError`` naming ``item``)."""
-    from .baselines import es, reinforce
-    from .compare_methods import CNTSettings, cnt_recipe
+    from .compare_methods import CNTSettings, check_method_settings, cnt_recipe
 
     try:
-        if isinstance(setting, es.ESSettings):
-            es.check_settings("snes" if method == "cnt_snes" else method, setting)  # type: ignore[arg-type]
-        elif isinstance(setting, reinforce.ReinforceSettings):
-            reinforce.check_settings(setting)
+        check_method_settings(method, setting)
     except ValueError as exc:
         raise ValueError(f"{item!r}: {exc}") from None
     if isinstance(setting, CNTSettings):

@@ -16,6 +16,7 @@ from typing import Any, Literal, cast
 import torch
 from torch import Tensor, nn
 
+from .baselines import es, reinforce
 from .baselines.es import ALGORITHMS, ESSettings, train_es
 from .baselines.reinforce import ReinforceSettings, train_reinforce
 from .compare_core import CountedCritic, MethodRun, Tracker
@@ -23,8 +24,8 @@ from .compare_tasks import CompareTask
 from .core.schedule import lr_at
 
 __all__ = ["DEFAULTS", "DEFAULT_METHODS", "EXTENDED", "GRIDS", "METHODS", "PEERS", "SB3", "CNTSettings",
-           "cnt_recipe", "run_method", "settings_record", "train_cnt", "train_cnt_es", "train_oracle",
-           "train_sb3_row"]
+           "check_method_settings", "cnt_recipe", "run_method", "settings_record", "train_cnt",
+           "train_cnt_es", "train_oracle", "train_sb3_row"]
 
 METHODS = ("cnt", "cnt5", "pgpe", "snes", "cem", "cmaes", "reinforce", "oracle", "cnt_snes",
            "ddpg", "td3", "sac")
@@ -118,6 +119,17 @@ FALLBACK: dict[str, Settings] = {"pgpe": ESSettings(64, 32, 0.01, 0.005), "snes"
                                  "cem": ESSettings(64, 32, 0.01), "cmaes": ESSettings(64, 32, 0.01),
                                  "reinforce": ReinforceSettings(), "cnt_snes": ESSettings(64, 32, 0.002),
                                  "cnt": CNTSettings(), "cnt5": CNTSettings()}
+
+
+def check_method_settings(method: str, setting: Settings) -> None:
+    """``ValueError`` unless ``method`` can run ``setting`` (its trainer's own check; the
+    combination's: SNES's; CNT: both factors > 0)."""
+    if isinstance(setting, ESSettings):
+        es.check_settings(cast(es.Algorithm, "snes" if method == "cnt_snes" else method), setting)
+    elif isinstance(setting, ReinforceSettings):
+        reinforce.check_settings(setting)
+    elif isinstance(setting, CNTSettings) and not (setting.lr_factor > 0 and setting.batch_factor > 0):
+        raise ValueError(f"CNT settings need lr_factor > 0 and batch_factor > 0: {setting}")
 
 
 def default_settings(task: str, method: str) -> Settings:
