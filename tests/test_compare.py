@@ -3,9 +3,11 @@
 from __future__ import annotations
 
 import json
+import math
 from pathlib import Path
 
 import pytest
+import torch
 
 from cntrain.baselines.es import ESSettings
 from cntrain.compare import main, parse
@@ -157,6 +159,23 @@ def test_cnt_grid_scales_the_recipe_and_keeps_the_budget() -> None:
     base, quarter = (run_method(ct, "cnt", budget, 0, x_val, s, points=2) for s in (CNTSettings(), small))
     assert base.info["steps"] == 8 and quarter.info["steps"] == 32  # the same evaluations in 4x the steps
     assert base.evals == quarter.evals == budget
+
+
+def test_cnt_exploration_noise_reaches_the_trainer_at_the_same_evaluations() -> None:
+    ct = build("arm")
+    assert "explore_sigma" not in cnt_recipe(ct, CNTSettings())  # off: the paper's trainer
+    noisy = CNTSettings(explore_sigma=0.1)
+    assert cnt_recipe(ct, noisy)["explore_sigma"] == 0.1
+    assert settings_record(ct, noisy)["explore_sigma"] == 0.1
+    for bad in (-0.1, math.nan, math.inf):
+        with pytest.raises(ValueError, match="explore_sigma"):
+            check_method_settings("cnt", CNTSettings(explore_sigma=bad))
+    x_val = ct.validation_inputs(50, 0)
+    budget = 3 * 256 * 4
+    plain, explored = (run_method(ct, "cnt", budget, 0, x_val, s, points=2) for s in (CNTSettings(), noisy))
+    assert plain.evals == explored.evals == budget
+    weights = [[p.detach().clone() for p in r.network.parameters()] for r in (plain, explored)]
+    assert any(not torch.equal(a, b) for a, b in zip(*weights, strict=True))  # the noise changed the training
 
 
 def test_the_pendulum_schedule_follows_cnts_learning_rate() -> None:

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import copy
 import dataclasses
+import math
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any, Literal, cast
@@ -46,6 +47,9 @@ class CNTSettings:
     """Learning rate, and its schedule's final rate, = the recipe's times this."""
     batch_factor: float = 1.0
     """Batch = the recipe's times this; the budget is in evaluations, so 1/4 the batch is 4x the steps."""
+    explore_sigma: float = 0.0
+    """Beyond the paper (0: off, the paper): the critic scores each output plus Gaussian noise of
+    this std, output units (``CollaborativeTrainer(explore_sigma=...)``); the same evaluations."""
 
 
 Settings = ESSettings | ReinforceSettings | CNTSettings | None
@@ -123,13 +127,15 @@ FALLBACK: dict[str, Settings] = {"pgpe": ESSettings(64, 32, 0.01, 0.005), "snes"
 
 def check_method_settings(method: str, setting: Settings) -> None:
     """``ValueError`` unless ``method`` can run ``setting`` (its trainer's own check; the
-    combination's: SNES's; CNT: both factors > 0)."""
+    combination's: SNES's; CNT: both factors > 0, a finite explore_sigma >= 0)."""
     if isinstance(setting, ESSettings):
         es.check_settings(cast(es.Algorithm, "snes" if method == "cnt_snes" else method), setting)
     elif isinstance(setting, ReinforceSettings):
         reinforce.check_settings(setting)
-    elif isinstance(setting, CNTSettings) and not (setting.lr_factor > 0 and setting.batch_factor > 0):
-        raise ValueError(f"CNT settings need lr_factor > 0 and batch_factor > 0: {setting}")
+    elif isinstance(setting, CNTSettings) and not (setting.lr_factor > 0 and setting.batch_factor > 0
+                                                   and 0 <= setting.explore_sigma < math.inf):
+        raise ValueError(f"CNT settings need lr_factor > 0, batch_factor > 0 and a finite "
+                         f"explore_sigma >= 0: {setting}")
 
 
 def default_settings(task: str, method: str) -> Settings:
@@ -138,11 +144,14 @@ def default_settings(task: str, method: str) -> Settings:
 
 
 def cnt_recipe(ct: CompareTask, settings: CNTSettings) -> dict[str, Any]:
-    """The task's CNT recipe with ``settings`` applied: ``lr``, ``lr_final`` and ``batch_size``."""
+    """The task's CNT recipe with ``settings`` applied: ``lr``, ``lr_final``, ``batch_size`` and,
+    where it is on, ``explore_sigma``."""
     recipe = dict(ct.recipe)
     recipe["lr"] = float(recipe["lr"]) * settings.lr_factor
     recipe["lr_final"] = float(recipe.get("lr_final", 0.0)) * settings.lr_factor
     recipe["batch_size"] = max(1, round(int(recipe["batch_size"]) * settings.batch_factor))
+    if settings.explore_sigma:
+        recipe["explore_sigma"] = settings.explore_sigma
     return recipe
 
 
