@@ -87,9 +87,24 @@ EXTENDED: dict[str, dict[str, list[Settings]]] = {  # docs/compare.md, the pendu
         "cem": [ESSettings(64, 2048, 0.05), ESSettings(64, 256, 0.25), ESSettings(64, 2048, 0.25)],
         "cmaes": [ESSettings(64, 4, 0.01), ESSettings(64, 32, 0.002), ESSettings(64, 4, 0.002)],
     },
+    "drum": {  # docs/compare.md, the drum's grids extended; CNT also its exploration knob
+        "cnt": [CNTSettings(3.333, 0.25), CNTSettings(1.0, 0.0625), CNTSettings(3.333, 0.0625),
+                CNTSettings(1.0, 0.25, 2.0), CNTSettings(1.0, 0.25, 3.0)],
+        "reinforce": [ReinforceSettings(9e-5, 0.3), ReinforceSettings(3e-4, 1.8),
+                      ReinforceSettings(9e-5, 1.8)],
+        "cmaes": [ESSettings(64, 4, 0.05), ESSettings(64, 32, 0.25), ESSettings(64, 4, 0.25)],
+        "snes": [ESSettings(64, 4, 0.05), ESSettings(64, 32, 0.25), ESSettings(64, 4, 0.25)],
+        "cnt_snes": [ESSettings(64, 4, 0.01), ESSettings(64, 32, 0.05), ESSettings(64, 4, 0.05)],
+        "cem": [ESSettings(64, 4, 0.05), ESSettings(64, 32, 0.25), ESSettings(64, 4, 0.25)],
+        "pgpe": [ESSettings(64, b, sd, lr) for b, sd, lr in (
+            (32, 0.01, 0.08), (32, 0.002, 0.02), (32, 0.002, 0.08),
+            (4, 0.01, 0.02), (4, 0.01, 0.08), (4, 0.002, 0.02), (4, 0.002, 0.08))],
+        "cnt5": [CNTSettings(1.0, 0.0625), CNTSettings(3.333, 0.25), CNTSettings(3.333, 0.0625)],
+    },
 }
-"""Settings tried past the edges of :data:`GRIDS` (one grid step further out, on the tuning seed),
-per task and method; a default may be one of these where it beat the grid's choice.  Two
+"""Settings tried past the edges of :data:`GRIDS` (one grid step further out, on the tuning seed;
+on the drum also CNT's exploration noise), per task and method; a default may be one of these
+where it beat the grid's choice.  Two
 combinations of the rule were not run, for lack of machine time (docs/compare.md)."""
 
 _ARM: dict[str, Settings] = {  # chosen by `--tune` on arm (docs/compare.md)
@@ -99,10 +114,10 @@ _ARM: dict[str, Settings] = {  # chosen by `--tune` on arm (docs/compare.md)
 DEFAULTS: dict[str, dict[str, Settings]] = {
     "arm": _ARM,
     "ik": _ARM,  # `--tune` on ik chose arm's settings for every method (docs/compare.md)
-    "drum": {"cnt": CNTSettings(1.0, 0.25), "cnt5": CNTSettings(1.0, 0.25),  # `--tune`: every method
+    "drum": {"cnt": CNTSettings(1.0, 0.25), "cnt5": CNTSettings(1.0, 0.25),  # `--tune`, then EXTENDED
              "snes": ESSettings(64, 32, 0.05), "cem": ESSettings(64, 32, 0.05),
-             "cmaes": ESSettings(64, 32, 0.05), "reinforce": ReinforceSettings(3e-4, 0.3),
-             "pgpe": ESSettings(64, 32, 0.01, 0.02), "cnt_snes": ESSettings(64, 32, 0.01)},
+             "cmaes": ESSettings(64, 32, 0.05), "reinforce": ReinforceSettings(3e-4, 1.8),
+             "pgpe": ESSettings(64, 4, 0.01, 0.08), "cnt_snes": ESSettings(64, 32, 0.01)},
     "fk": {"cnt": CNTSettings(1.0, 0.25), "cnt5": CNTSettings(1.0, 0.25),  # `--tune`: every method run
            "pgpe": ESSettings(64, 32, 0.01, 0.02), "snes": ESSettings(64, 32, 0.01),
            "cem": ESSettings(64, 256, 0.01), "cmaes": ESSettings(64, 32, 0.01),
