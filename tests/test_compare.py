@@ -5,10 +5,13 @@ from __future__ import annotations
 import json
 import math
 from pathlib import Path
+from typing import Any
 
 import pytest
 import torch
 
+import cntrain.tasks.base
+from cntrain import CollaborativeTrainer
 from cntrain.baselines.es import ESSettings
 from cntrain.compare import main, parse
 from cntrain.compare_methods import (
@@ -46,6 +49,7 @@ from cntrain.compare_tasks import TASKS, build
     (["arm", "--methods", "cem", "--set", "cem.popsize=4"], "popsize must be >= 8 (its parents"),
     (["arm", "--methods", "cem", "--set", "cem.center_lr=0.1"], "cem has fields popsize, batch, stdev_init"),
     (["arm", "--methods", "pgpe", "--set", "pgpe.center_lr=fast"], "center_lr takes a number or none"),
+    (["arm", "--methods", "cnt", "--set", "cnt.explore_sigma=-1"], "explore_sigma must be a finite number >"),
     (["arm", "--methods", "snes", "--set", "snes.batch=8", "--set", "snes.batch=16"], "snes.batch is given"),
     (["arm", "--methods", "snes", "--set", "snes.batch=100000"], "scores 6,400,000 outputs, more than"),
     (["arm", "--methods", "cnt", "--budget-evals", "1000", "--set", "cnt.batch_factor=2"],
@@ -151,7 +155,7 @@ def test_cnt_grid_scales_the_recipe_and_keeps_the_budget() -> None:
     ct = build("arm")  # recipe: lr 1e-3, batch 256
     small = CNTSettings(lr_factor=0.3, batch_factor=0.25)
     assert cnt_recipe(ct, small)["lr"] == pytest.approx(3e-4) and cnt_recipe(ct, small)["batch_size"] == 64
-    assert cnt_recipe(ct, CNTSettings()) == {**ct.recipe, "lr": 1e-3, "lr_final": 0.0}
+    assert cnt_recipe(ct, CNTSettings()) == {**ct.recipe, "lr": 1e-3, "lr_final": 0.0, "explore_sigma": 0.0}
     record = settings_record(ct, small)
     assert record["batch_size"] == 64 and record["lr_factor"] == 0.3 and record["lr"] == pytest.approx(3e-4)
     x_val = ct.validation_inputs(50, 0)
@@ -161,19 +165,27 @@ def test_cnt_grid_scales_the_recipe_and_keeps_the_budget() -> None:
     assert base.evals == quarter.evals == budget
 
 
-def test_cnt_exploration_noise_reaches_the_trainer_at_the_same_evaluations() -> None:
+def test_cnt_exploration_noise_reaches_the_trainer(monkeypatch: pytest.MonkeyPatch) -> None:
     ct = build("arm")
-    assert "explore_sigma" not in cnt_recipe(ct, CNTSettings())  # off: the paper's trainer
+    assert cnt_recipe(ct, CNTSettings())["explore_sigma"] == 0.0  # off: the paper's trainer
     noisy = CNTSettings(explore_sigma=0.1)
-    assert cnt_recipe(ct, noisy)["explore_sigma"] == 0.1
     assert settings_record(ct, noisy)["explore_sigma"] == 0.1
     for bad in (-0.1, math.nan, math.inf):
         with pytest.raises(ValueError, match="explore_sigma"):
             check_method_settings("cnt", CNTSettings(explore_sigma=bad))
+    off = parse(["arm", "--methods", "cnt", "--set", "cnt.explore_sigma=0"]).overrides["cnt"]
+    assert off.explore_sigma == 0
+    seen: list[float] = []
+
+    def spy(*args: Any, **kwargs: Any) -> CollaborativeTrainer:
+        seen.append(kwargs["explore_sigma"])
+        return CollaborativeTrainer(*args, **kwargs)
+
+    monkeypatch.setattr(cntrain.tasks.base, "CollaborativeTrainer", spy)
     x_val = ct.validation_inputs(50, 0)
-    budget = 3 * 256 * 4
-    plain, explored = (run_method(ct, "cnt", budget, 0, x_val, s, points=2) for s in (CNTSettings(), noisy))
-    assert plain.evals == explored.evals == budget
+    plain, explored = (run_method(ct, "cnt", 3 * 256 * 4, 0, x_val, s, points=2)
+                       for s in (CNTSettings(), noisy))
+    assert seen == [0.0, 0.1]
     weights = [[p.detach().clone() for p in r.network.parameters()] for r in (plain, explored)]
     assert any(not torch.equal(a, b) for a, b in zip(*weights, strict=True))  # the noise changed the training
 

@@ -143,7 +143,8 @@ def _overrides(sets: list[str], ct: CompareTask, methods: list[str], budget: int
 
 
 def _value(item: str, key: str, text: str, annotation: str) -> int | float | None:
-    """``text`` as the field's type (``int``, ``float``, ``float | None``), > 0 and finite."""
+    """``text`` as the field's type (``int``, ``float``, ``float | None``), > 0 and finite (CNT's
+    ``explore_sigma``: >= 0, 0 being the paper's no noise)."""
     integer, nullable = annotation.startswith("int"), "None" in annotation
     if nullable and text.lower() == "none":
         return None
@@ -152,8 +153,9 @@ def _value(item: str, key: str, text: str, annotation: str) -> int | float | Non
     except ValueError:
         kind = ("an integer" if integer else "a number") + (" or none" if nullable else "")
         raise ValueError(f"{item!r}: {key} takes {kind}") from None
-    if not (math.isfinite(value) and value > 0):
-        raise ValueError(f"{item!r}: {key} must be a finite number > 0")
+    zero_ok = key == "explore_sigma"
+    if not (math.isfinite(value) and (value >= 0 if zero_ok else value > 0)):
+        raise ValueError(f"{item!r}: {key} must be a finite number {'>=' if zero_ok else '>'} 0")
     return value
 
 

@@ -104,8 +104,8 @@ EXTENDED: dict[str, dict[str, list[Settings]]] = {  # docs/compare.md, the pendu
 }
 """Settings tried past the edges of :data:`GRIDS` (one grid step further out, on the tuning seed;
 on the drum also CNT's exploration noise), per task and method; a default may be one of these
-where it beat the grid's choice.  Two
-combinations of the rule were not run, for lack of machine time (docs/compare.md)."""
+where it beat the grid's choice.  On the
+pendulum two combinations of the rule were not run, for lack of machine time (docs/compare.md)."""
 
 _ARM: dict[str, Settings] = {  # chosen by `--tune` on arm (docs/compare.md)
     "pgpe": ESSettings(64, 32, 0.01, 0.02), "snes": ESSettings(64, 32, 0.01), "cem": ESSettings(64, 32, 0.05),
@@ -159,14 +159,13 @@ def default_settings(task: str, method: str) -> Settings:
 
 
 def cnt_recipe(ct: CompareTask, settings: CNTSettings) -> dict[str, Any]:
-    """The task's CNT recipe with ``settings`` applied: ``lr``, ``lr_final``, ``batch_size`` and,
-    where it is on, ``explore_sigma``."""
+    """The task's CNT recipe with ``settings`` applied: ``lr``, ``lr_final``, ``batch_size`` and
+    ``explore_sigma``."""
     recipe = dict(ct.recipe)
     recipe["lr"] = float(recipe["lr"]) * settings.lr_factor
     recipe["lr_final"] = float(recipe.get("lr_final", 0.0)) * settings.lr_factor
     recipe["batch_size"] = max(1, round(int(recipe["batch_size"]) * settings.batch_factor))
-    if settings.explore_sigma:
-        recipe["explore_sigma"] = settings.explore_sigma
+    recipe["explore_sigma"] = settings.explore_sigma
     return recipe
 
 
