@@ -74,9 +74,10 @@ GRIDS: dict[str, list[Settings]] = {
 }
 """Each method's tuning grid (the oracle: the task's recipe, untuned)."""
 
-EXTENDED: dict[str, dict[str, list[Settings]]] = {  # docs/compare.md, the pendulum's ablation parts 1-2
+EXTENDED: dict[str, dict[str, list[Settings]]] = {  # docs/compare.md: the pendulum's ablation parts 1-2
     "pendulum": {
-        "cnt": [CNTSettings(1.0, 4.0), CNTSettings(3.333, 1.0), CNTSettings(3.333, 4.0)],
+        "cnt": [CNTSettings(1.0, 4.0), CNTSettings(3.333, 1.0), CNTSettings(3.333, 4.0),
+                CNTSettings(1.0, 1.0, 0.3)],  # the last: CNT's exploration noise
         "cnt5": [CNTSettings(1.0, 0.0625), CNTSettings(3.333, 0.25)],
         "reinforce": [ReinforceSettings(1e-3, 1.8), ReinforceSettings(3.333e-3, 0.3),
                       ReinforceSettings(3.333e-3, 1.8)],
@@ -103,7 +104,7 @@ EXTENDED: dict[str, dict[str, list[Settings]]] = {  # docs/compare.md, the pendu
     },
 }
 """Settings tried past the edges of :data:`GRIDS` (one grid step further out, on the tuning seed;
-on the drum also CNT's exploration noise), per task and method; a default may be one of these
+and CNT's exploration noise), per task and method; a default may be one of these
 where it beat the grid's choice.  On the
 pendulum two combinations of the rule were not run, for lack of machine time (docs/compare.md)."""
 
