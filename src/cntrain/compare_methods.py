@@ -103,10 +103,10 @@ EXTENDED: dict[str, dict[str, list[Settings]]] = {  # docs/compare.md: the pendu
         "cnt5": [CNTSettings(1.0, 0.0625), CNTSettings(3.333, 0.25), CNTSettings(3.333, 0.0625)],
     },
 }
-"""Settings tried past the edges of :data:`GRIDS` (one grid step further out, on the tuning seed;
-and CNT's exploration noise), per task and method; a default may be one of these
-where it beat the grid's choice.  On the
-pendulum two combinations of the rule were not run, for lack of machine time (docs/compare.md)."""
+"""Settings tried on the tuning seed past the edges of :data:`GRIDS` (one grid step further out),
+and CNT's exploration noise, per task and method; a default may be one of these where it beat the
+grid's choice.  On the pendulum two combinations of the rule were not run, for lack of machine
+time (docs/compare.md)."""
 
 _ARM: dict[str, Settings] = {  # chosen by `--tune` on arm (docs/compare.md)
     "pgpe": ESSettings(64, 32, 0.01, 0.02), "snes": ESSettings(64, 32, 0.01), "cem": ESSettings(64, 32, 0.05),
