@@ -131,20 +131,22 @@ def _overrides(sets: list[str], ct: CompareTask, methods: list[str], budget: int
             raise ValueError(f"{item!r}: {name} is given twice")
         seen.add(name)
         base = out.get(method, default_settings(ct.task.name, method))
-        fields = {f.name: str(f.type) for f in dataclasses.fields(base)} if base is not None else {}
+        fields = {f.name: f for f in dataclasses.fields(base)} if base is not None else {}
         if method in ("cem", "cmaes"):
             fields.pop("center_lr", None)  # they have no centre learning rate
         if key not in fields:
             have = "fields " + ", ".join(fields) if fields else "no settings"
             raise ValueError(f"{item!r}: {method} has {have}")
-        out[method] = dataclasses.replace(base, **{key: _value(item, key, text, fields[key])})  # type: ignore
+        field = fields[key]
+        value = _value(item, key, text, str(field.type), zero_ok=field.default == 0)
+        out[method] = dataclasses.replace(base, **{key: value})  # type: ignore
         _fits(item, method, out[method], ct, budget)
     return out
 
 
-def _value(item: str, key: str, text: str, annotation: str) -> int | float | None:
-    """``text`` as the field's type (``int``, ``float``, ``float | None``), > 0 and finite (CNT's
-    ``explore_sigma``: >= 0, 0 being the paper's no noise)."""
+def _value(item: str, key: str, text: str, annotation: str, zero_ok: bool = False) -> int | float | None:
+    """``text`` as the field's type (``int``, ``float``, ``float | None``), finite and > 0 (>= 0
+    with ``zero_ok``: for a field whose default, 0, is off, e.g. CNT's ``explore_sigma``)."""
     integer, nullable = annotation.startswith("int"), "None" in annotation
     if nullable and text.lower() == "none":
         return None
@@ -153,7 +155,6 @@ def _value(item: str, key: str, text: str, annotation: str) -> int | float | Non
     except ValueError:
         kind = ("an integer" if integer else "a number") + (" or none" if nullable else "")
         raise ValueError(f"{item!r}: {key} takes {kind}") from None
-    zero_ok = key == "explore_sigma"
     if not (math.isfinite(value) and (value >= 0 if zero_ok else value > 0)):
         raise ValueError(f"{item!r}: {key} must be a finite number {'>=' if zero_ok else '>'} 0")
     return value
