@@ -2,12 +2,15 @@
 
 from __future__ import annotations
 
+import math
+
 import pytest
 import torch
 from torch import Tensor, nn
 
 from cntrain.baselines.reinforce import ReinforceSettings, train_reinforce
 from cntrain.compare_core import val_error
+from cntrain.core import lr_at
 from cntrain.nets import mlp
 
 W = torch.tensor([[1.5], [-2.0]])
@@ -42,3 +45,37 @@ def test_bad_settings_raise() -> None:
     with pytest.raises(ValueError, match="REINFORCE settings"):
         train_reinforce(lambda: mlp(2, [4], 1), sample, critic, budget=100,
                         settings=ReinforceSettings(std_init=0.0), seed=0, score=score)
+
+
+def test_cosine_rate_falls_from_lr_to_lr_final_once_per_step(monkeypatch: pytest.MonkeyPatch) -> None:
+    import cntrain.baselines.reinforce as reinforce
+
+    rates: list[float] = []
+    original = lr_at
+
+    def spy(step: int, total: int, lr: float, schedule: str, lr_final: float, warmup: int) -> float:
+        rates.append(original(step, total, lr, schedule, lr_final, warmup))  # type: ignore[arg-type]
+        return rates[-1]
+
+    monkeypatch.setattr(reinforce, "lr_at", spy)
+    settings = ReinforceSettings(lr=3e-3, std_init=0.3, batch=64, lr_final=1e-4)
+    train_reinforce(lambda: mlp(2, [8], 1), sample, critic, budget=64 * 50, settings=settings, seed=0,
+                    score=score, points=2)
+    assert len(rates) == 50 and rates[0] == pytest.approx(3e-3)
+    assert all(a > b for a, b in zip(rates, rates[1:], strict=False))
+    assert rates[-1] == pytest.approx(1e-4 + 0.5 * 2.9e-3 * (1 + math.cos(math.pi * 49 / 50)))  # step 49
+
+
+def test_cosine_to_the_same_rate_is_the_constant_rate() -> None:
+    runs = [train_reinforce(lambda: mlp(2, [8], 1), sample, critic, budget=64 * 30,
+                            settings=ReinforceSettings(lr=3e-3, std_init=0.3, batch=64, lr_final=final),
+                            seed=0, score=score, points=2) for final in (None, 3e-3)]
+    for a, b in zip(runs[0].network.parameters(), runs[1].network.parameters(), strict=True):
+        assert torch.equal(a, b)
+
+
+@pytest.mark.parametrize("lr_final", [0.0, float("nan"), float("inf")])
+def test_bad_final_rate_raises(lr_final: float) -> None:
+    with pytest.raises(ValueError, match="REINFORCE settings"):
+        train_reinforce(lambda: mlp(2, [4], 1), sample, critic, budget=100,
+                        settings=ReinforceSettings(lr_final=lr_final), seed=0, score=score)

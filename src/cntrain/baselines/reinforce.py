@@ -18,6 +18,7 @@ import torch
 from torch import Tensor, nn
 
 from ..compare_core import CountedCritic, MethodRun, Tracker
+from ..core.schedule import lr_at
 from ..nets import mlp
 
 __all__ = ["ReinforceSettings", "check_settings", "train_reinforce"]
@@ -35,14 +36,18 @@ class ReinforceSettings:
     """Inputs per step (one sampled output each)."""
     baseline_lr: float = 1e-3
     """Adam learning rate of the baseline."""
+    lr_final: float | None = None
+    """None: the policy's rate stays ``lr`` (the tuning grids); a rate: it falls from ``lr`` to this
+    by a cosine over the budget's steps (the schedule of CNT's ik recipe, 1e-3 to 5e-5)."""
 
 
 def check_settings(s: ReinforceSettings) -> None:
     """``ValueError`` unless REINFORCE can run ``s``: batch >= 2 (its advantages are normalised per
-    batch), rates and std > 0."""
-    if s.batch < 2 or not (s.lr > 0 and s.std_init > 0 and s.baseline_lr > 0):
+    batch), rates and std finite and > 0."""
+    values = (s.lr, s.std_init, s.baseline_lr, s.lr if s.lr_final is None else s.lr_final)
+    if s.batch < 2 or not all(math.isfinite(v) and v > 0 for v in values):
         raise ValueError(f"REINFORCE settings: batch must be >= 2 (its advantages are normalised per "
-                         f"batch) and the rates and std > 0: {s}")
+                         f"batch) and the rates and std finite and > 0: {s}")
 
 
 def train_reinforce(
@@ -69,7 +74,10 @@ def train_reinforce(
     steps = budget // s.batch
     tracker = Tracker(score, budget, points)
     tracker.measure(0, net)
-    for _ in range(steps):
+    for step in range(steps):
+        if s.lr_final is not None:
+            for group in opt.param_groups:
+                group["lr"] = lr_at(step, steps, s.lr, "cosine", s.lr_final, 0)
         x = sample(s.batch, gen)
         mean = net(x)  # [B, out]
         std = log_std.exp()
