@@ -102,6 +102,19 @@ EXTENDED: dict[str, dict[str, list[Settings]]] = {  # docs/compare.md: the pendu
             (4, 0.01, 0.02), (4, 0.01, 0.08), (4, 0.002, 0.02), (4, 0.002, 0.08))],
         "cnt5": [CNTSettings(1.0, 0.0625), CNTSettings(3.333, 0.25), CNTSettings(3.333, 0.0625)],
     },
+    # docs/compare.md, exploration noise and a decaying rate: CNT's noise at REINFORCE's stds; on ik
+    # also every grid one step past its edges, and REINFORCE's rate decaying by a cosine
+    "arm": {"cnt": [CNTSettings(1.0, 1.0, 0.05), CNTSettings(1.0, 1.0, 0.3)]},
+    "fk": {"cnt": [CNTSettings(1.0, 0.25, 0.05), CNTSettings(1.0, 0.25, 0.3)]},
+    "griewank": {"cnt": [CNTSettings(0.3, 1.0, 0.05), CNTSettings(0.3, 1.0, 0.3)]},
+    "ik": {
+        "cnt": [CNTSettings(1.0, 1.0, 0.05), CNTSettings(1.0, 1.0, 0.3), CNTSettings(3.333, 1.0, 0.05),
+                CNTSettings(1.0, 4.0, 0.05), CNTSettings(3.333, 4.0, 0.05)],
+        "cnt5": [CNTSettings(3.333, 1.0), CNTSettings(1.0, 4.0), CNTSettings(3.333, 4.0)],
+        "reinforce": [ReinforceSettings(3.333e-3, 0.3), ReinforceSettings(1e-3, 1.8),
+                      ReinforceSettings(3.333e-3, 1.8), ReinforceSettings(1e-3, 0.3, lr_final=5e-5)],
+        "cem": [ESSettings(64, 4, 0.05), ESSettings(64, 32, 0.25), ESSettings(64, 4, 0.25)],
+    },
 }
 """Settings tried on the tuning seed past the edges of :data:`GRIDS` (one grid step further out),
 and CNT's exploration noise, per task and method; a default may be one of these where it beat the
@@ -114,7 +127,9 @@ _ARM: dict[str, Settings] = {  # chosen by `--tune` on arm (docs/compare.md)
 }
 DEFAULTS: dict[str, dict[str, Settings]] = {
     "arm": _ARM,
-    "ik": _ARM,  # `--tune` on ik chose arm's settings for every method (docs/compare.md)
+    # `--tune` on ik chose arm's settings for every method; then EXTENDED moved CNT, CNT5, REINFORCE
+    "ik": {**_ARM, "cnt": CNTSettings(3.333, 1.0, 0.05), "cnt5": CNTSettings(3.333, 1.0),
+           "reinforce": ReinforceSettings(1e-3, 0.3, lr_final=5e-5)},
     "drum": {"cnt": CNTSettings(1.0, 0.25), "cnt5": CNTSettings(1.0, 0.25),  # `--tune`, then EXTENDED
              "snes": ESSettings(64, 32, 0.05), "cem": ESSettings(64, 32, 0.05),
              "cmaes": ESSettings(64, 32, 0.05), "reinforce": ReinforceSettings(3e-4, 1.8),
@@ -123,7 +138,7 @@ DEFAULTS: dict[str, dict[str, Settings]] = {
            "pgpe": ESSettings(64, 32, 0.01, 0.02), "snes": ESSettings(64, 32, 0.01),
            "cem": ESSettings(64, 256, 0.01), "cmaes": ESSettings(64, 32, 0.01),
            "reinforce": ReinforceSettings(3e-4, 0.3)},
-    "griewank": {"cnt": CNTSettings(0.3, 1.0), "cnt5": CNTSettings(0.3, 1.0),  # `--tune`: every method run
+    "griewank": {"cnt": CNTSettings(0.3, 1.0, 0.05), "cnt5": CNTSettings(0.3, 1.0),  # `--tune`, CNT EXTENDED
                  "pgpe": ESSettings(64, 32, 0.01, 0.02), "snes": ESSettings(64, 32, 0.01),
                  "cem": ESSettings(64, 256, 0.05), "cmaes": ESSettings(64, 32, 0.01),
                  "reinforce": ReinforceSettings(3e-4, 0.3)},
