@@ -114,6 +114,11 @@ EXTENDED: dict[str, dict[str, list[Settings]]] = {  # docs/compare.md: the pendu
         "reinforce": [ReinforceSettings(3.333e-3, 0.3), ReinforceSettings(1e-3, 1.8),
                       ReinforceSettings(3.333e-3, 1.8), ReinforceSettings(1e-3, 0.3, lr_final=5e-5)],
         "cem": [ESSettings(64, 4, 0.05), ESSettings(64, 32, 0.25), ESSettings(64, 4, 0.25)],
+        "snes": [ESSettings(64, 4, 0.01), ESSettings(64, 32, 0.002), ESSettings(64, 4, 0.002)],
+        "cmaes": [ESSettings(64, 4, 0.01), ESSettings(64, 32, 0.002), ESSettings(64, 4, 0.002)],
+        "pgpe": [ESSettings(64, b, sd, lr) for b, sd, lr in (
+            (32, 0.01, 0.08), (32, 0.002, 0.02), (32, 0.002, 0.08),
+            (4, 0.01, 0.02), (4, 0.01, 0.08), (4, 0.002, 0.02), (4, 0.002, 0.08))],
     },
 }
 """Settings tried on the tuning seed past the edges of :data:`GRIDS` (one grid step further out),
@@ -127,9 +132,10 @@ _ARM: dict[str, Settings] = {  # chosen by `--tune` on arm (docs/compare.md)
 }
 DEFAULTS: dict[str, dict[str, Settings]] = {
     "arm": _ARM,
-    # `--tune` on ik chose arm's settings for every method; then EXTENDED moved CNT, CNT5, REINFORCE
+    # `--tune` on ik chose arm's settings for every method; then EXTENDED moved all but CEM
     "ik": {**_ARM, "cnt": CNTSettings(3.333, 1.0, 0.05), "cnt5": CNTSettings(3.333, 1.0),
-           "reinforce": ReinforceSettings(1e-3, 0.3, lr_final=5e-5)},
+           "reinforce": ReinforceSettings(1e-3, 0.3, lr_final=5e-5), "snes": ESSettings(64, 4, 0.01),
+           "cmaes": ESSettings(64, 4, 0.01), "pgpe": ESSettings(64, 4, 0.01, 0.08)},
     "drum": {"cnt": CNTSettings(1.0, 0.25), "cnt5": CNTSettings(1.0, 0.25),  # `--tune`, then EXTENDED
              "snes": ESSettings(64, 32, 0.05), "cem": ESSettings(64, 32, 0.05),
              "cmaes": ESSettings(64, 32, 0.05), "reinforce": ReinforceSettings(3e-4, 1.8),
