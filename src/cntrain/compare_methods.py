@@ -74,6 +74,11 @@ GRIDS: dict[str, list[Settings]] = {
 }
 """Each method's tuning grid (the oracle: the task's recipe, untuned)."""
 
+_PGPE_PAST_EDGES: list[Settings] = [ESSettings(64, b, sd, lr) for b, sd, lr in (
+    (32, 0.01, 0.08), (32, 0.002, 0.02), (32, 0.002, 0.08),
+    (4, 0.01, 0.02), (4, 0.01, 0.08), (4, 0.002, 0.02), (4, 0.002, 0.08))]
+"""PGPE one step past the edges of its choice (batch 32, stdev 0.01, step 0.02) on the drum and ik."""
+
 EXTENDED: dict[str, dict[str, list[Settings]]] = {  # docs/compare.md: the pendulum's ablation parts 1-2
     "pendulum": {
         "cnt": [CNTSettings(1.0, 4.0), CNTSettings(3.333, 1.0), CNTSettings(3.333, 4.0),
@@ -97,9 +102,7 @@ EXTENDED: dict[str, dict[str, list[Settings]]] = {  # docs/compare.md: the pendu
         "snes": [ESSettings(64, 4, 0.05), ESSettings(64, 32, 0.25), ESSettings(64, 4, 0.25)],
         "cnt_snes": [ESSettings(64, 4, 0.01), ESSettings(64, 32, 0.05), ESSettings(64, 4, 0.05)],
         "cem": [ESSettings(64, 4, 0.05), ESSettings(64, 32, 0.25), ESSettings(64, 4, 0.25)],
-        "pgpe": [ESSettings(64, b, sd, lr) for b, sd, lr in (
-            (32, 0.01, 0.08), (32, 0.002, 0.02), (32, 0.002, 0.08),
-            (4, 0.01, 0.02), (4, 0.01, 0.08), (4, 0.002, 0.02), (4, 0.002, 0.08))],
+        "pgpe": _PGPE_PAST_EDGES,
         "cnt5": [CNTSettings(1.0, 0.0625), CNTSettings(3.333, 0.25), CNTSettings(3.333, 0.0625)],
     },
     # docs/compare.md, exploration noise and a decaying rate: CNT's noise at REINFORCE's stds; on ik
@@ -116,9 +119,7 @@ EXTENDED: dict[str, dict[str, list[Settings]]] = {  # docs/compare.md: the pendu
         "cem": [ESSettings(64, 4, 0.05), ESSettings(64, 32, 0.25), ESSettings(64, 4, 0.25)],
         "snes": [ESSettings(64, 4, 0.01), ESSettings(64, 32, 0.002), ESSettings(64, 4, 0.002)],
         "cmaes": [ESSettings(64, 4, 0.01), ESSettings(64, 32, 0.002), ESSettings(64, 4, 0.002)],
-        "pgpe": [ESSettings(64, b, sd, lr) for b, sd, lr in (
-            (32, 0.01, 0.08), (32, 0.002, 0.02), (32, 0.002, 0.08),
-            (4, 0.01, 0.02), (4, 0.01, 0.08), (4, 0.002, 0.02), (4, 0.002, 0.08))],
+        "pgpe": _PGPE_PAST_EDGES,
     },
 }
 """Settings tried on the tuning seed past the edges of :data:`GRIDS` (one grid step further out),
