@@ -169,6 +169,7 @@ def test_cnt_exploration_noise_reaches_the_trainer(monkeypatch: pytest.MonkeyPat
     ct = build("arm")
     assert cnt_recipe(ct, CNTSettings())["explore_sigma"] == 0.0  # off: the paper's trainer
     noisy = CNTSettings(explore_sigma=0.1)
+    assert cnt_recipe(ct, noisy)["explore_sigma"] == 0.1
     assert settings_record(ct, noisy)["explore_sigma"] == 0.1
     for bad in (-0.1, math.nan, math.inf):
         with pytest.raises(ValueError, match="explore_sigma"):
@@ -186,6 +187,7 @@ def test_cnt_exploration_noise_reaches_the_trainer(monkeypatch: pytest.MonkeyPat
     plain, explored = (run_method(ct, "cnt", 3 * 256 * 4, 0, x_val, s, points=2)
                        for s in (CNTSettings(), noisy))
     assert seen == [0.0, 0.1]
+    assert plain.evals == explored.evals == 3 * 256 * 4  # the noise costs no evaluations
     weights = [[p.detach().clone() for p in r.network.parameters()] for r in (plain, explored)]
     assert any(not torch.equal(a, b) for a, b in zip(*weights, strict=True))  # the noise changed the training
 

@@ -37,15 +37,15 @@ class ReinforceSettings:
     baseline_lr: float = 1e-3
     """Adam learning rate of the baseline."""
     lr_final: float | None = None
-    """None: the policy's rate stays ``lr`` (the tuning grids); a rate: it falls from ``lr`` to this
-    by a cosine over the budget's steps (the schedule of CNT's ik recipe, 1e-3 to 5e-5)."""
+    """None: the policy's rate stays ``lr`` (the tuning grids); a rate: it goes from ``lr`` to this
+    by a cosine over the budget's steps (``core.schedule.lr_at``; CNT's ik recipe: 1e-3 to 5e-5)."""
 
 
 def check_settings(s: ReinforceSettings) -> None:
     """``ValueError`` unless REINFORCE can run ``s``: batch >= 2 (its advantages are normalised per
     batch), rates and std finite and > 0."""
-    values = (s.lr, s.std_init, s.baseline_lr, s.lr if s.lr_final is None else s.lr_final)
-    if s.batch < 2 or not all(math.isfinite(v) and v > 0 for v in values):
+    rates = (s.lr, s.std_init, s.baseline_lr) + (() if s.lr_final is None else (s.lr_final,))
+    if s.batch < 2 or not all(math.isfinite(v) and v > 0 for v in rates):
         raise ValueError(f"REINFORCE settings: batch must be >= 2 (its advantages are normalised per "
                          f"batch) and the rates and std finite and > 0: {s}")
 
