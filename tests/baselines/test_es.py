@@ -82,4 +82,4 @@ def test_pgpe_samples_antithetic_pairs_of_its_gaussian_from_one_contiguous_block
     z = (pop[0::2] - center) / 0.3  # 400,000 draws: mean 0 +- 0.005, std 1 +- 0.005
     assert abs(float(z.mean())) < 0.005 and abs(float(z.std()) - 1) < 0.005
     pgpe.step()
-    assert type(pgpe._distribution).__name__ == "ContiguousPairs"  # the next generations keep it
+    assert type(pgpe._distribution).__name__ == "BlockedPairs"  # the next generations keep it

@@ -12,7 +12,6 @@ in one vectorised forward (``torch.func.vmap`` over ``functional_call``) and one
 
 from __future__ import annotations
 
-import functools
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any, Literal
@@ -66,46 +65,40 @@ class PopulationForward:
         return y
 
 
-@functools.cache
-def _contiguous_pairs() -> type:
-    """EvoTorch's ``SymmetricSeparableGaussian`` (PGPE's antithetic sampling), its pairs drawn as
-    one contiguous block of normals and then interleaved: the same distribution, other random
-    numbers.  EvoTorch 0.6.1 calls ``normal_`` on the strided view ``out[0::2]``, which took 121 ms
-    a generation here for the ik network (popsize 64, 82,607 parameters) against 33 ms contiguous,
-    about half of PGPE's wall time."""
-    from evotorch.distributions import SymmetricSeparableGaussian
-
-    class ContiguousPairs(SymmetricSeparableGaussian):  # type: ignore[misc]
-        def _fill(self, out: Tensor, *, generator: Any = None) -> None:
-            gen = {} if generator is None else {"generator": getattr(generator, "generator", generator)}
-            z = torch.empty((out.shape[0] // 2, *out.shape[1:]), dtype=out.dtype, device=out.device)
-            z.normal_(**gen).mul_(self.sigma)
-            out[0::2] = self.mu + z
-            out[1::2] = self.mu - z
-
-    return ContiguousPairs
+def _blocked(searcher: Any, distribution: type) -> Any:
+    """``searcher`` with its search distribution's class swapped for ``distribution`` (a subclass
+    of it in :mod:`~cntrain.baselines.es_blocked`); its next generations keep the class."""
+    base, found = distribution.__base__, type(searcher._distribution)
+    if found is not base:
+        raise TypeError(f"{type(searcher).__name__}'s distribution is {found.__name__}, not "
+                        f"{getattr(base, '__name__', base)}: is EvoTorch the version constraints.txt pins?")
+    searcher._distribution.__class__ = distribution
+    return searcher
 
 
-def _searcher(algorithm: Algorithm, problem: Any, s: ESSettings, center: Tensor) -> Any:
+def _searcher(algorithm: Algorithm, problem: Any, s: ESSettings, center: Tensor, fast: bool = True) -> Any:
+    """EvoTorch's ``algorithm`` on ``problem`` with settings ``s`` from ``center``; ``fast``: its
+    per-generation tensor work in cache-sized column blocks (:mod:`~cntrain.baselines.es_blocked`,
+    the same bits; False: EvoTorch's own, kept for the tests that compare the two)."""
     algorithms = require_extra("evotorch.algorithms", "peers", f"the {algorithm} baseline")
+    from . import es_blocked as blocked
     if algorithm == "pgpe":
         lr = 0.01 if s.center_lr is None else s.center_lr
         pgpe = algorithms.PGPE(problem, popsize=s.popsize, center_learning_rate=lr, stdev_learning_rate=0.1,
                                stdev_init=s.stdev_init, optimizer="clipup",
                                optimizer_config={"max_speed": 2 * lr}, center_init=center)
-        pairs = _contiguous_pairs()
-        if type(pgpe._distribution) is pairs.__base__:  # its next generations keep the class
-            pgpe._distribution.__class__ = pairs
-        return pgpe
+        return _blocked(pgpe, blocked.BlockedPairs) if fast else pgpe
     if algorithm == "snes":
-        return algorithms.SNES(problem, popsize=s.popsize, stdev_init=s.stdev_init, center_init=center,
+        snes = algorithms.SNES(problem, popsize=s.popsize, stdev_init=s.stdev_init, center_init=center,
                                center_learning_rate=s.center_lr)
+        return _blocked(snes, blocked.BlockedSNESGaussian) if fast else snes
     if algorithm == "cem":
         return algorithms.CEM(problem, popsize=s.popsize, parenthood_ratio=0.25, stdev_init=s.stdev_init,
                               center_init=center, stdev_max_change=0.2)  # no collapse in a few generations
     if algorithm == "cmaes":
-        return algorithms.CMAES(problem, popsize=s.popsize, stdev_init=s.stdev_init, center_init=center,
-                                separable=center.numel() > SEPARABLE_ABOVE)
+        cmaes = blocked.BlockedCMAES if fast else algorithms.CMAES
+        return cmaes(problem, popsize=s.popsize, stdev_init=s.stdev_init, center_init=center,
+                     separable=center.numel() > SEPARABLE_ABOVE)
     raise ValueError(f"unknown ES algorithm {algorithm!r}; choose one of {ALGORITHMS}")
 
 
