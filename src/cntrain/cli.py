@@ -191,6 +191,8 @@ def _bench(what: str, args: list[str]) -> int:
         return bench_critic(args)
     if what == "pendulum":
         return _bench_pendulum(args)
+    if what == "es":
+        return _bench_es(args)
     from .bench import bench_ik, bench_step
 
     p = argparse.ArgumentParser(prog=f"cntrain bench {what}")
@@ -228,6 +230,21 @@ def _bench(what: str, args: list[str]) -> int:
     if ns.batch_size < 1 or ns.repeats < 1 or min(widths) < 1:
         raise ValueError("--batch-size, --repeats and --widths must be >= 1")
     print(json.dumps(bench_step(widths, ns.batch_size, ns.repeats), indent=2))
+    return 0
+
+
+def _bench_es(args: list[str]) -> int:
+    from .bench_es import bench_es
+
+    p = argparse.ArgumentParser(prog="cntrain bench es")
+    p.add_argument("--task", default="ik", help="a task of `cntrain compare` (network, critic, ES settings)")
+    p.add_argument("--algorithms", default="snes,cmaes,pgpe,cem", help="comma-separated ES peers")
+    p.add_argument("--batch", type=int, default=None, help="inputs per fitness (default: the tuned one)")
+    p.add_argument("--repeats", type=int, default=5, help="interleaved rounds")
+    p.add_argument("--calls", type=int, default=10, help="generations per round")
+    ns = p.parse_args(args)
+    algorithms = [a for a in ns.algorithms.split(",") if a]
+    print(json.dumps(bench_es(ns.task, algorithms, ns.batch, ns.repeats, ns.calls), indent=2))
     return 0
 
 
@@ -371,9 +388,9 @@ def _parser() -> argparse.ArgumentParser:
     rep = sub.add_parser("reproduce", help=f"reproduce a table of the paper: {', '.join(EXPERIMENTS)}",
                          add_help=False)
     rep.add_argument("experiment", nargs="?", choices=sorted(EXPERIMENTS))
-    bench = sub.add_parser("bench", help="performance benchmarks: step | ik | pendulum | critic",
+    bench = sub.add_parser("bench", help="performance benchmarks: step | ik | pendulum | critic | es",
                            add_help=False)
-    bench.add_argument("what", choices=["step", "ik", "pendulum", "critic"])
+    bench.add_argument("what", choices=["step", "ik", "pendulum", "critic", "es"])
     ev = sub.add_parser("eval", help="score a saved policy: pendulum", add_help=False)
     ev.add_argument("what", choices=["pendulum"])
     ik_cmd = sub.add_parser("ik", help="use a trained IK network: solve", add_help=False)

@@ -7,11 +7,15 @@ critic evaluations, one scored output row each (docs/compare.md).  The whole pop
 in one vectorised forward (``torch.func.vmap`` over ``functional_call``) and one critic call
 ``y: [popsize, batch, out]``.  Searchers: PGPE with ClipUp (Sehnke et al. 2010; Toklu et al.
 2020), SNES (Schaul et al. 2011), CEM, and CMA-ES (Hansen 2016; separable, i.e. diagonal, above
-``SEPARABLE_ABOVE`` parameters).  Needs ``pip install 'cntrain[peers]'``.
+``SEPARABLE_ABOVE`` parameters).  SNES's, PGPE's and separable CMA-ES's per-generation tensor
+work runs in cache-sized column blocks (:mod:`~cntrain.baselines.es_blocked`), the same bits as
+EvoTorch's own in a half to two thirds of the time on ik's network (``cntrain bench es``).
+Needs ``pip install 'cntrain[peers]'``.
 """
 
 from __future__ import annotations
 
+import warnings
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any, Literal
@@ -23,7 +27,8 @@ from torch.nn.utils import parameters_to_vector, vector_to_parameters
 from .._extras import require_extra
 from ..compare_core import CountedCritic, MethodRun, Tracker
 
-__all__ = ["ALGORITHMS", "SEPARABLE_ABOVE", "ESSettings", "PopulationForward", "check_settings", "train_es"]
+__all__ = ["ALGORITHMS", "SEPARABLE_ABOVE", "ESSettings", "PopulationForward", "check_settings",
+           "population_problem", "train_es"]
 
 Algorithm = Literal["pgpe", "snes", "cem", "cmaes"]
 ALGORITHMS: tuple[Algorithm, ...] = ("pgpe", "snes", "cem", "cmaes")
@@ -97,8 +102,10 @@ def _searcher(algorithm: Algorithm, problem: Any, s: ESSettings, center: Tensor,
                               center_init=center, stdev_max_change=0.2)  # no collapse in a few generations
     if algorithm == "cmaes":
         cmaes = blocked.BlockedCMAES if fast else algorithms.CMAES
-        return cmaes(problem, popsize=s.popsize, stdev_init=s.stdev_init, center_init=center,
-                     separable=center.numel() > SEPARABLE_ABOVE)
+        with warnings.catch_warnings():  # EvoTorch 0.6.1 copies center_init with torch.tensor(tensor)
+            warnings.filterwarnings("ignore", "To copy construct from a tensor", UserWarning)
+            return cmaes(problem, popsize=s.popsize, stdev_init=s.stdev_init, center_init=center,
+                         separable=center.numel() > SEPARABLE_ABOVE)
     raise ValueError(f"unknown ES algorithm {algorithm!r}; choose one of {ALGORITHMS}")
 
 
@@ -113,6 +120,29 @@ def check_settings(algorithm: Algorithm, s: ESSettings) -> None:
         raise ValueError(f"ES settings need batch >= 1 and stdev_init > 0: {s}")
 
 
+def population_problem(
+    net: nn.Module, sample: Callable[[int, torch.Generator], Tensor],
+    critic: Callable[[Tensor, Tensor], Tensor], batch: int, seed: int,
+) -> tuple[Any, CountedCritic]:
+    """EvoTorch's ``Problem`` over ``net``'s flattened parameters (maximised): the fitness of a
+    population ``[P, n]`` is the critic's mean over ``batch`` fresh inputs, the same for the whole
+    population; with the counter of its critic evaluations.  Make it in a ``fork_rng`` seeded by
+    ``seed``: EvoTorch's searchers also draw from torch's global generator."""
+    evotorch = require_extra("evotorch", "peers", "the ES baselines")
+    center = parameters_to_vector(net.parameters()).detach()
+    forward, counted = PopulationForward(net), CountedCritic(critic)
+    gen = torch.Generator().manual_seed(seed)
+
+    def fitness(solutions: Tensor) -> Tensor:  # [P, n] -> [P]
+        x = sample(batch, gen)
+        with torch.no_grad():
+            return counted(x, forward(solutions.to(center.dtype), x)).mean(dim=1)
+
+    problem = evotorch.Problem("max", fitness, solution_length=center.numel(), initial_bounds=(-1.0, 1.0),
+                               vectorized=True, dtype=center.dtype, seed=seed)
+    return problem, counted
+
+
 def train_es(
     algorithm: Algorithm, make_network: Callable[[], nn.Module],
     sample: Callable[[int, torch.Generator], Tensor],
@@ -123,7 +153,7 @@ def train_es(
     generations, starting at a fresh network (seeded by ``seed``); ``score(net)``: validation error.
 
     Returns the best-validated centre of the search distribution (measured about ``points`` times)."""
-    evotorch = require_extra("evotorch", "peers", f"the {algorithm} baseline")
+    require_extra("evotorch", "peers", f"the {algorithm} baseline")
     s = settings
     check_settings(algorithm, s)
     with torch.random.fork_rng(devices=[]):
@@ -132,21 +162,11 @@ def train_es(
     for p in net.parameters():
         p.requires_grad_(False)
     center = parameters_to_vector(net.parameters()).detach().clone()
-    forward, counted = PopulationForward(net), CountedCritic(critic)
-    gen = torch.Generator().manual_seed(seed)
-
-    def fitness(solutions: Tensor) -> Tensor:  # [P, n] -> [P]
-        x = sample(s.batch, gen)
-        with torch.no_grad():
-            return counted(x, forward(solutions.to(center.dtype), x)).mean(dim=1)
-
-    per_gen = s.popsize * s.batch
-    generations = budget // per_gen
+    generations = budget // (s.popsize * s.batch)
     tracker = Tracker(score, budget, points)
     with torch.random.fork_rng(devices=[]):
         torch.manual_seed(seed)  # EvoTorch samples from torch's global generator
-        problem = evotorch.Problem("max", fitness, solution_length=center.numel(), initial_bounds=(-1.0, 1.0),
-                                   vectorized=True, dtype=center.dtype, seed=seed)
+        problem, counted = population_problem(net, sample, critic, s.batch, seed)
         searcher = _searcher(algorithm, problem, s, center)
         tracker.measure(0, net)
         for _ in range(generations):
