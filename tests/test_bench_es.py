@@ -49,3 +49,13 @@ def test_cli_bench_es_without_the_extra_names_it(monkeypatch: pytest.MonkeyPatch
     assert main(["bench", "es", "--task", "arm", "--repeats", "1", "--calls", "1"]) == 2
     err = capsys.readouterr().err.strip()
     assert "cntrain[peers]" in err and "\n" not in err
+
+
+def test_bench_es_stdout_is_json_alone() -> None:  # EvoTorch's import logs to stdout
+    import subprocess
+    import sys
+
+    argv = ["bench", "es", "--task", "arm", "--algorithms", "cem", "--repeats", "1", "--calls", "1"]
+    out = subprocess.run([sys.executable, "-m", "cntrain.cli", *argv], capture_output=True, text=True,
+                         check=True).stdout
+    assert set(json.loads(out)["ms_per_generation"]) == {"cem"}

@@ -13,6 +13,7 @@ same code twice).  Needs ``pip install 'cntrain[peers]'``.
 from __future__ import annotations
 
 import dataclasses
+import logging
 from collections.abc import Callable, Sequence
 from typing import Any, cast
 
@@ -42,6 +43,7 @@ def bench_es(task: str = "ik", algorithms: Sequence[str] = ("snes", "cmaes", "pg
     if (batch is not None and batch < 1) or repeats < 1 or calls < 1:
         raise ValueError("--batch, --repeats and --calls must be >= 1")
     evotorch = require_extra("evotorch", "peers", "cntrain bench es")
+    logging.getLogger("evotorch").setLevel(logging.WARNING)  # its import logs to stdout, the JSON's
     ct = build(task)
     with torch.random.fork_rng(devices=[]):
         torch.manual_seed(seed)
