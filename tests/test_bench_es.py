@@ -32,7 +32,8 @@ def test_cli_bench_es_prints_json(capsys: pytest.CaptureFixture[str]) -> None:
 
 @pytest.mark.parametrize("args, names", [
     (["--task", "nope"], "--task"), (["--algorithms", "snes,adam"], "--algorithms"),
-    (["--algorithms", ","], "--algorithms"), (["--batch", "0"], "--batch"), (["--repeats", "0"], "--repeats"),
+    (["--algorithms", ","], "--algorithms"), (["--batch", "0"], "--batch must be >= 1, got 0"),
+    (["--repeats", "0"], "--repeats must"), (["--calls", "-1"], "--calls must be >= 1, got -1"),
 ])
 def test_cli_bench_es_refuses_bad_arguments_in_one_line(args: list[str], names: str,
                                                         capsys: pytest.CaptureFixture[str]) -> None:

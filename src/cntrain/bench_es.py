@@ -40,8 +40,10 @@ def bench_es(task: str = "ik", algorithms: Sequence[str] = ("snes", "cmaes", "pg
     bad = [a for a in algorithms if a not in es.ALGORITHMS]
     if bad or not algorithms:
         raise ValueError(f"--algorithms: unknown {bad or 'none'}; choose from {', '.join(es.ALGORITHMS)}")
-    if (batch is not None and batch < 1) or repeats < 1 or calls < 1:
-        raise ValueError("--batch, --repeats and --calls must be >= 1")
+    checked = [("--repeats", repeats), ("--calls", calls)] + ([] if batch is None else [("--batch", batch)])
+    for flag, value in checked:
+        if value < 1:
+            raise ValueError(f"{flag} must be >= 1, got {value}")
     evotorch = require_extra("evotorch", "peers", "cntrain bench es")
     logging.getLogger("evotorch").setLevel(logging.WARNING)  # its import logs to stdout, the JSON's
     ct = build(task)

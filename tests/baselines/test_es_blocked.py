@@ -53,32 +53,69 @@ def test_blocks_cover_the_columns_in_order() -> None:
     assert N > SEPARABLE_ABOVE and N % es_blocked.BLOCK  # the test network has a ragged last block
 
 
+def _same_state(fast: Any, plain: Any, algorithm: str) -> None:
+    assert torch.equal(torch.as_tensor(fast.status["center"]), torch.as_tensor(plain.status["center"]))
+    if algorithm == "cmaes":
+        for name in ("C", "A", "sigma", "p_sigma", "p_c"):
+            assert torch.equal(getattr(fast, name), getattr(plain, name)), name
+    else:
+        assert torch.equal(fast._distribution.sigma, plain._distribution.sigma)
+
+
 @pytest.mark.parametrize("algorithm", ["snes", "pgpe", "cmaes"])
 def test_blocked_searchers_take_evotorchs_steps_to_the_bit(algorithm: str) -> None:
     fast, plain = _run(algorithm, True, 6), _run(algorithm, False, 6)
     assert type(fast).__module__ == (es_blocked.__name__ if algorithm == "cmaes" else type(plain).__module__)
     assert type(plain).__module__.startswith("evotorch")
-    centre = torch.as_tensor(fast.status["center"])
-    assert not torch.equal(centre, torch.linspace(-1, 1, N))  # it moved
-    assert torch.equal(centre, torch.as_tensor(plain.status["center"]))
+    assert not torch.equal(torch.as_tensor(fast.status["center"]), torch.linspace(-1, 1, N))  # it moved
+    _same_state(fast, plain, algorithm)
     if algorithm == "cmaes":
         assert fast.separable and plain.separable
-        for name in ("C", "A", "sigma", "p_sigma", "p_c"):
-            assert torch.equal(getattr(fast, name), getattr(plain, name)), name
     else:
         assert type(fast._distribution).__module__ == es_blocked.__name__  # the next generations keep it
-        assert torch.equal(fast._distribution.sigma, plain._distribution.sigma)
 
 
-def test_blocked_searchers_match_with_two_threads() -> None:
-    threads = torch.get_num_threads()
-    torch.set_num_threads(2)
+@pytest.mark.parametrize("threads", [2, 4])
+def test_blocked_searchers_match_at_other_thread_counts(threads: int) -> None:
+    before = torch.get_num_threads()
+    torch.set_num_threads(threads)
     try:
-        for algorithm in ("snes", "cmaes"):
-            assert torch.equal(torch.as_tensor(_run(algorithm, True, 3).status["center"]),
-                               torch.as_tensor(_run(algorithm, False, 3).status["center"]))
+        for algorithm in ("snes", "pgpe", "cmaes"):
+            _same_state(_run(algorithm, True, 3), _run(algorithm, False, 3), algorithm)
     finally:
-        torch.set_num_threads(threads)
+        torch.set_num_threads(before)
+
+
+@pytest.mark.parametrize("ranking", [None, "nes", "centered", "linear"])
+def test_blocked_gradients_match_evotorchs_under_every_ranking(ranking: str | None) -> None:
+    from evotorch.distributions import ExpSeparableGaussian
+
+    g = torch.Generator().manual_seed(0)
+    mu, sigma = torch.randn(N, generator=g), torch.rand(N, generator=g) + 0.1
+    samples, weights = torch.randn(16, N, generator=g), torch.randn(16, generator=g)
+    for blocked, plain in ((es_blocked.BlockedSNESGaussian, ExpSeparableGaussian),
+                           (es_blocked.BlockedPairs, SymmetricSeparableGaussian)):
+        params = {"mu": mu, "sigma": sigma}
+        if plain is SymmetricSeparableGaussian:
+            params |= {"divide_mu_grad_by": "num_directions", "divide_sigma_grad_by": "num_directions"}
+        a = blocked(params)._compute_gradients(samples, weights, ranking)
+        b = plain(params)._compute_gradients(samples, weights, ranking)
+        assert torch.equal(a["mu"], b["mu"]) and torch.equal(a["sigma"], b["sigma"]), (blocked, ranking)
+
+
+def test_full_covariance_cmaes_is_evotorchs_own() -> None:
+    def run(fast: bool) -> Any:
+        torch.manual_seed(1)
+        problem = evotorch.Problem("max", _fitness, solution_length=50, initial_bounds=(-1, 1),
+                                   vectorized=True, seed=3)
+        searcher = _searcher("cmaes", problem, ESSettings(16, 1, 0.05), torch.linspace(-1, 1, 50), fast=fast)
+        for _ in range(4):
+            searcher.step()
+        return searcher
+
+    fast, plain = run(True), run(False)
+    assert not fast.separable and fast.C.shape == (50, 50)
+    _same_state(fast, plain, "cmaes")
 
 
 def test_a_distribution_of_another_class_is_refused() -> None:

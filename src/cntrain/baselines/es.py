@@ -8,8 +8,9 @@ in one vectorised forward (``torch.func.vmap`` over ``functional_call``) and one
 ``y: [popsize, batch, out]``.  Searchers: PGPE with ClipUp (Sehnke et al. 2010; Toklu et al.
 2020), SNES (Schaul et al. 2011), CEM, and CMA-ES (Hansen 2016; separable, i.e. diagonal, above
 ``SEPARABLE_ABOVE`` parameters).  SNES's, PGPE's and separable CMA-ES's per-generation tensor
-work runs in cache-sized column blocks (:mod:`~cntrain.baselines.es_blocked`), the same bits as
-EvoTorch's own in a half to two thirds of the time on ik's network (``cntrain bench es``).
+work runs in cache-sized column blocks (:mod:`~cntrain.baselines.es_blocked`): SNES and CMA-ES
+give EvoTorch's own bits, PGPE those of cntrain's contiguous pair sampler, on ik's network in
+0.6-0.8x the time a generation (``cntrain bench es``).
 Needs ``pip install 'cntrain[peers]'``.
 """
 
@@ -83,8 +84,9 @@ def _blocked(searcher: Any, distribution: type) -> Any:
 
 def _searcher(algorithm: Algorithm, problem: Any, s: ESSettings, center: Tensor, fast: bool = True) -> Any:
     """EvoTorch's ``algorithm`` on ``problem`` with settings ``s`` from ``center``; ``fast``: its
-    per-generation tensor work in cache-sized column blocks (:mod:`~cntrain.baselines.es_blocked`,
-    the same bits; False: EvoTorch's own, kept for the tests that compare the two)."""
+    per-generation tensor work in cache-sized column blocks (:mod:`~cntrain.baselines.es_blocked`).
+    False: EvoTorch's own, for the tests and ``cntrain bench es`` (SNES and CMA-ES: the same bits as
+    blocked; PGPE: EvoTorch's strided sampler, other random numbers than the blocked contiguous one)."""
     algorithms = require_extra("evotorch.algorithms", "peers", f"the {algorithm} baseline")
     from . import es_blocked as blocked
     if algorithm == "pgpe":

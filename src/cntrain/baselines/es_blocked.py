@@ -1,6 +1,8 @@
 """EvoTorch's per-generation tensor work, done in column blocks that stay in cache: the same
-operations in the same order, so the same bits (tested against EvoTorch's own in
-``tests/baselines/test_es_blocked.py``), in about a third of the time on a large network.
+operations in the same order, so the same bits as EvoTorch's own at the same thread count (tested
+in ``tests/baselines/test_es_blocked.py`` at 1, 2 and 4 threads; PGPE's against cntrain's
+contiguous pair sampler, below), and on ik's network 0.6x (SNES) and 0.75x (CMA-ES) of the time a
+generation (``cntrain bench es``).
 
 A generation of SNES, separable CMA-ES or PGPE on ik's network (popsize 64, 82,607 parameters)
 makes and reads several ``[64, 82607]`` temporaries, ~21 MB each, one full pass per elementwise
@@ -28,8 +30,9 @@ from torch import Tensor
 __all__ = ["BLOCK", "BlockedCMAES", "BlockedPairs", "BlockedSNESGaussian", "blocks"]
 
 BLOCK = 4096
-"""Columns per block: a multiple of every SIMD width, so each column takes the vectorised (or
-the tail) path it takes in the whole tensor; 64 x 4096 floats are 1 MiB."""
+"""Columns per block, a power of two: each column then takes the vectorised (or the tail) code path
+it takes in the whole tensor (a width of 1,000 does not: the tests fail); 64 x 4096 floats are
+1 MiB."""
 
 
 def blocks(n: int, width: int = BLOCK) -> Iterator[slice]:
@@ -71,7 +74,8 @@ class BlockedPairs(SymmetricSeparableGaussian):  # type: ignore[misc]
     """PGPE's search distribution (EvoTorch's ``SymmetricSeparableGaussian``), blocked; its pairs
     drawn as one contiguous block of normals and then interleaved: the same distribution as
     EvoTorch's, other random numbers.  EvoTorch 0.6.1 calls ``normal_`` on the strided view
-    ``out[0::2]``, which took 121 ms a generation on ik's network against 33 ms contiguous."""
+    ``out[0::2]``, which took 121 ms a generation on ik's network against 33 ms contiguous (on the
+    machine of the compare tables before the sixth session)."""
 
     def _fill(self, out: Tensor, *, generator: Any = None) -> None:
         z = torch.empty((out.shape[0] // 2, *out.shape[1:]), dtype=out.dtype, device=out.device)
@@ -110,6 +114,8 @@ class BlockedCMAES(CMAES):  # type: ignore[misc]
     _buffers: tuple[Tensor, ...] | None = None
 
     def sample_distribution(self, num_samples: int | None = None) -> tuple[Tensor, Tensor, Tensor]:
+        """EvoTorch's ``(zs, ys, xs)``; separable: in three buffers that the next call overwrites
+        (EvoTorch's step consumes them within the generation: ``set_values`` copies ``xs``)."""
         if not self.separable:
             return super().sample_distribution(num_samples)  # type: ignore[no-any-return]
         shape = (self.popsize if num_samples is None else num_samples, self._problem.solution_length)
