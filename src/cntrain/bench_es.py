@@ -18,7 +18,6 @@ from collections.abc import Callable, Sequence
 from typing import Any, cast
 
 import torch
-from torch.nn.utils import parameters_to_vector
 
 from .bench import time_ms
 
@@ -47,12 +46,7 @@ def bench_es(task: str = "ik", algorithms: Sequence[str] = ("snes", "cmaes", "pg
     evotorch = require_extra("evotorch", "peers", "cntrain bench es")
     logging.getLogger("evotorch").setLevel(logging.WARNING)  # its import logs to stdout, the JSON's
     ct = build(task)
-    with torch.random.fork_rng(devices=[]):
-        torch.manual_seed(seed)
-        net = ct.task.make_network()
-    for p in net.parameters():
-        p.requires_grad_(False)
-    center = parameters_to_vector(net.parameters()).detach().clone()
+    net, center = es.fresh_network(ct.task.make_network, seed)
     steps: dict[str, Callable[[], Any]] = {}
     settings: dict[str, Any] = {}
     for algorithm in algorithms:

@@ -29,7 +29,7 @@ from .._extras import require_extra
 from ..compare_core import CountedCritic, MethodRun, Tracker
 
 __all__ = ["ALGORITHMS", "SEPARABLE_ABOVE", "ESSettings", "PopulationForward", "check_settings",
-           "population_problem", "train_es"]
+           "fresh_network", "population_problem", "train_es"]
 
 Algorithm = Literal["pgpe", "snes", "cem", "cmaes"]
 ALGORITHMS: tuple[Algorithm, ...] = ("pgpe", "snes", "cem", "cmaes")
@@ -122,6 +122,17 @@ def check_settings(algorithm: Algorithm, s: ESSettings) -> None:
         raise ValueError(f"ES settings need batch >= 1 and stdev_init > 0: {s}")
 
 
+def fresh_network(make_network: Callable[[], nn.Module], seed: int) -> tuple[nn.Module, Tensor]:
+    """``make_network()`` seeded by ``seed`` (torch's global generator left as it was), frozen,
+    and its flattened parameters ``[n]``: an ES search's start."""
+    with torch.random.fork_rng(devices=[]):
+        torch.manual_seed(seed)
+        net = make_network()
+    for p in net.parameters():
+        p.requires_grad_(False)
+    return net, parameters_to_vector(net.parameters()).detach().clone()
+
+
 def population_problem(
     net: nn.Module, sample: Callable[[int, torch.Generator], Tensor],
     critic: Callable[[Tensor, Tensor], Tensor], batch: int, seed: int,
@@ -158,12 +169,7 @@ def train_es(
     require_extra("evotorch", "peers", f"the {algorithm} baseline")
     s = settings
     check_settings(algorithm, s)
-    with torch.random.fork_rng(devices=[]):
-        torch.manual_seed(seed)
-        net = make_network()
-    for p in net.parameters():
-        p.requires_grad_(False)
-    center = parameters_to_vector(net.parameters()).detach().clone()
+    net, center = fresh_network(make_network, seed)
     generations = budget // (s.popsize * s.batch)
     tracker = Tracker(score, budget, points)
     with torch.random.fork_rng(devices=[]):
