@@ -1,5 +1,6 @@
 """Command line: ``cntrain reproduce <experiment>``, ``cntrain eval pendulum``, ``cntrain bench <what>``,
-``cntrain ik solve``, ``cntrain convert OLD NEW --trust``.
+``cntrain ik solve``, ``cntrain convert OLD NEW --trust``, ``cntrain compare TASK``, ``cntrain compare-merge
+DIR ... --out OUT``, ``cntrain sweep EXPERIMENT``.
 
 Experiment flags are generated from the experiment's config dataclass (tyro, in the ``paper``
 extra); ``--budget`` (and, where the experiment has named recipes, ``--recipe``) picks the preset
@@ -399,6 +400,8 @@ def _parser() -> argparse.ArgumentParser:
                    add_help=False)
     sub.add_parser("compare", help="CNT against evolution strategies, REINFORCE and the gradient oracle on "
                    "one task, same network, critic and budget: compare TASK --help", add_help=False)
+    sub.add_parser("compare-merge", help="join result folders of `cntrain compare` (seeds or methods run "
+                   "apart) into one table: compare-merge DIR [DIR ...] --out OUT", add_help=False)
     sub.add_parser("sweep", help="a grid of --set values x seeds, each a Ray Tune trial: sweep EXPERIMENT "
                    "--help", add_help=False)
     return parser
@@ -426,6 +429,10 @@ def main(argv: Sequence[str] | None = None) -> int:
             from .compare import main as compare
 
             return compare(rest)
+        if ns.command == "compare-merge":
+            from .compare_merge import main as compare_merge
+
+            return compare_merge(rest)
         if ns.command == "sweep":
             from .sweep import main as sweep
 

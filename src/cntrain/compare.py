@@ -264,6 +264,7 @@ def _train_all(args: argparse.Namespace, pool: concurrent.futures.Executor | Non
         mine = [d for (name, _, _), d in zip(todo, done, strict=True) if name == m]
         s = chosen[m]
         rows[m] = aggregate([d[0] for d in mine], [d[1] for d in mine], settings_record(ct, s))
+        rows[m]["seeds"] = list(range(args.seed, args.seed + args.seeds))  # what compare-merge joins by
     return rows
 
 

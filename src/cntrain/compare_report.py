@@ -100,7 +100,8 @@ def _fmt(x: float) -> str:
 def table(res: Mapping[str, Any], command: str) -> str:
     """table.md: one line per method (test error over seeds, evaluations, wall seconds)."""
     rows = res["rows"]
-    seeds = len(next(iter(rows.values()))["per_seed"]) if rows else 0
+    counts = sorted({len(r["per_seed"]) for r in rows.values()}) or [0]
+    seeds = str(counts[0]) if len(counts) == 1 else f"{counts[0]}-{counts[-1]} (by row)"
     head = f"# compare {res['task']} ({res['budget']} budget: {res['budget_evals']:,} critic evaluations)"
     better = "higher" if res.get("higher_is_better") else "lower"
     lines = [head, "",
