@@ -17,6 +17,7 @@ import dataclasses
 import logging
 import math
 import multiprocessing
+import shlex
 import shutil
 import sys
 import time
@@ -291,7 +292,7 @@ def run(args: argparse.Namespace, command: str) -> dict[str, Any]:
                                               "(compare_methods.DEFAULTS, else FALLBACK)"]),
                   machine=machine(),
                   command=command)
-    res["jobs"] = args.jobs
+    res["jobs"], res["points"], res["n_val"] = args.jobs, args.points, args.n_val
     write_json(args.out / "results.json", res)
     atomic_write_text(args.out / "table.md", table(res, command))
     title = f"{ct.task.name}: {budget:,} critic evaluations, {args.seeds} seeds"
@@ -328,7 +329,7 @@ def main(argv: list[str]) -> int:
     torch.set_num_threads(args.threads)
     start = time.perf_counter()
     try:
-        run(args, "cntrain compare " + " ".join(argv))
+        run(args, shlex.join(["cntrain", "compare", *argv]))
     except Exception:
         if created:
             shutil.rmtree(args.out, ignore_errors=True)

@@ -11,12 +11,13 @@ from typing import Any
 
 from .compare_core import MethodRun
 
-__all__ = ["aggregate", "evals_to_reach", "plot", "results", "table"]
+__all__ = ["aggregate", "as_score", "evals_to_reach", "mean_curve", "plot", "results", "seed_row",
+           "std_over_seeds", "table"]
 
 Curve = list[tuple[int, float, float]]
 
 
-def _mean_curve(curves: Sequence[Curve]) -> list[tuple[float, float, float, float, float]]:
+def mean_curve(curves: Sequence[Curve]) -> list[tuple[float, float, float, float, float]]:
     """Pointwise over seeds (the measurement points are the same for every seed of a method):
     ``(evals, mean wall_s, mean, min, max)``."""
     n = min(len(c) for c in curves)
@@ -28,28 +29,41 @@ def _mean_curve(curves: Sequence[Curve]) -> list[tuple[float, float, float, floa
     return out
 
 
-def aggregate(runs: Sequence[MethodRun], finals: Sequence[float], settings: Any) -> dict[str, Any]:
-    """One method's row over its seeds: ``final`` (test error mean/std over seeds), ``evals``,
-    ``wall_s`` (means), ``curve`` ``[[evals, validation error]]`` (mean over seeds), the band, the
-    best validation error (the reported network's), and per seed its wall seconds and its curve
-    ``[[evals, wall_s, validation error]]`` (``seed_wall_s``, ``seed_curves``: what a merge of
-    separate runs needs)."""
-    curve = _mean_curve([r.curve for r in runs]) if all(r.curve for r in runs) else []
+def std_over_seeds(values: Sequence[float]) -> float:
+    """The sample std over seeds: 0 for one seed, NaN where a value is not finite (a diverged run)."""
+    if not all(math.isfinite(v) for v in values):
+        return math.nan
+    return statistics.stdev(values) if len(values) > 1 else 0.0
+
+
+def seed_row(finals: Sequence[float], evals: Sequence[int], walls: Sequence[float], curves: Sequence[Curve],
+             settings: Any, info: dict[str, float]) -> dict[str, Any]:
+    """One method's row from its per-seed figures (what :func:`aggregate` and ``cntrain compare-merge``
+    build): ``final`` (test error mean/std over seeds), ``evals``, ``wall_s`` (means), ``curve``
+    ``[[evals, validation error]]`` (mean over seeds), the band, the best validation error (the
+    reported network's), and per seed its wall seconds and its curve ``[[evals, wall_s, validation
+    error]]`` (``seed_wall_s``, ``seed_curves``: what a merge of separate runs needs)."""
+    curve = mean_curve(curves) if all(curves) else []
     return {
-        "final": {"mean": statistics.fmean(finals),
-                  "std": statistics.stdev(finals) if len(finals) > 1 else 0.0},
+        "final": {"mean": statistics.fmean(finals), "std": std_over_seeds(finals)},
         "per_seed": list(finals),
-        "evals": int(statistics.fmean(r.evals for r in runs)),
-        "wall_s": statistics.fmean(r.wall_s for r in runs),
+        "evals": int(statistics.fmean(evals)),
+        "wall_s": statistics.fmean(walls),
         "curve": [[c[0], c[2]] for c in curve],
         "curve_wall": [[c[1], c[2]] for c in curve],
         "band": [[c[0], c[3], c[4]] for c in curve],
-        "best_val": statistics.fmean(min(p[2] for p in r.curve) for r in runs) if curve else math.nan,
-        "seed_wall_s": [r.wall_s for r in runs],
-        "seed_curves": [[[e, w, v] for e, w, v in r.curve] for r in runs],
+        "best_val": statistics.fmean(min(p[2] for p in c) for c in curves) if curve else math.nan,
+        "seed_wall_s": list(walls),
+        "seed_curves": [[[e, w, v] for e, w, v in c] for c in curves],
         "settings": settings,
-        "info": {k: statistics.fmean(r.info[k] for r in runs) for k in runs[0].info},
+        "info": info,
     }
+
+
+def aggregate(runs: Sequence[MethodRun], finals: Sequence[float], settings: Any) -> dict[str, Any]:
+    """One method's row over its seeds' runs (:func:`seed_row`)."""
+    return seed_row(finals, [r.evals for r in runs], [r.wall_s for r in runs], [r.curve for r in runs],
+                    settings, {k: statistics.fmean(r.info[k] for r in runs) for k in runs[0].info})
 
 
 def evals_to_reach(curve: Sequence[Sequence[float]], target: float) -> int | None:
@@ -60,8 +74,9 @@ def evals_to_reach(curve: Sequence[Sequence[float]], target: float) -> int | Non
     return None
 
 
-def _as_score(row: dict[str, Any]) -> dict[str, Any]:
-    """A row of errors as a row of scores (minus every metric value; evaluations, seconds kept)."""
+def as_score(row: dict[str, Any]) -> dict[str, Any]:
+    """A row of errors as a row of scores (minus every metric value; evaluations, seconds kept), and
+    a row of scores as a row of errors: it is its own inverse."""
     out = dict(row)
     out["final"] = {"mean": -row["final"]["mean"], "std": row["final"]["std"]}
     out["per_seed"] = [-v for v in row["per_seed"]]
@@ -87,7 +102,7 @@ def results(task: str, budget: str, budget_evals: int, metric: str, rows: Mappin
     if best is not None and "cnt" in rows:
         to_best = evals_to_reach(rows["cnt"]["curve"], rows[best]["best_val"])
         ratio = None if to_best is None else to_best / max(1, rows[best]["evals"])
-    shown = {k: _as_score(v) for k, v in rows.items()} if higher_is_better else dict(rows)
+    shown = {k: as_score(v) for k, v in rows.items()} if higher_is_better else dict(rows)
     return {"task": task, "budget": budget, "budget_evals": budget_evals, "metric": metric,
             "higher_is_better": higher_is_better, "rows": shown, "best_peer": best,
             "cnt_evals_to_best_peer": to_best, "cnt_evals_ratio_to_best_peer": ratio, **extra}
