@@ -77,12 +77,14 @@ def test_seeds_and_methods_run_apart_merge_into_the_one_runs_table(runs: dict[st
 def test_a_row_of_one_folder_is_kept_and_a_merge_can_be_merged_again(runs: dict[str, Path],
                                                                      tmp_path: Path) -> None:
     first = tmp_path / "first"
-    assert cli(["compare-merge", str(runs["s0"]), "--out", str(first)]) == 0
+    assert cli(["compare-merge", str(runs["s0"]), "--note", "seed 0 alone", "--out", str(first)]) == 0
+    assert _read(first)["notes"] == ["seed 0 alone"]
     for m in ("cnt", "reinforce"):
         assert _read(first)["rows"][m] == _read(runs["s0"])["rows"][m]  # unchanged, seeds included
     again = tmp_path / "again"
     assert cli(["compare-merge", str(first), str(runs["s1cnt"]), str(runs["s1rf"]), "--out", str(again)]) == 0
     assert _read(again)["rows"]["cnt"]["per_seed"] == _read(runs["both"])["rows"]["cnt"]["per_seed"]
+    assert _read(again)["notes"] == ["seed 0 alone"]  # a folder's notes are kept
 
 
 def _error(argv: list[str], capsys: pytest.CaptureFixture[str]) -> str:

@@ -153,10 +153,10 @@ def _join(name: str, parts: Sequence[Part]) -> dict[str, Any]:
 
 
 def merge(folders: Sequence[tuple[str, Any]], renames: Mapping[tuple[str, str], str],
-          command: str) -> dict[str, Any]:
+          command: str, notes: Sequence[str] = ()) -> dict[str, Any]:
     """The results.json object of ``folders`` (``(name, results.json object)``) merged; ``renames``
-    maps ``(folder, row)`` to the row's name in the merge.  ``ValueError`` naming the folder and
-    the field where they cannot be merged."""
+    maps ``(folder, row)`` to the row's name in the merge; ``notes`` are added to the folders'
+    ``notes``.  ``ValueError`` naming the folder and the field where they cannot be merged."""
     from .compare_methods import PEERS
     from .compare_report import as_score, results
 
@@ -205,7 +205,7 @@ def merge(folders: Sequence[tuple[str, Any]], renames: Mapping[tuple[str, str], 
                              f"--rename {unknown[0][0]}:{unknown[0][1]}=NEW_NAME")
         rows[name] = _join(name, parts)
     budgets = {str(res.get("budget", "custom")) for _, res in folders}
-    notes = [n for _, res in folders for n in res.get("notes", []) if isinstance(n, str)]
+    notes = [*(n for _, res in folders for n in res.get("notes", []) if isinstance(n, str)), *notes]
     validation = {k: v for c in checks.values() for k, v in c.items()}
     return results(base["task"], budgets.pop() if len(budgets) == 1 else "custom", base["budget_evals"],
                    base["metric"], rows, PEERS, higher_is_better=hib,
@@ -233,6 +233,8 @@ def main(argv: list[str]) -> int:
     p.add_argument("--out", type=Path, required=True, help="a new folder for the merged results")
     p.add_argument("--rename", action="append", default=[], metavar="DIR:ROW=NAME",
                    help="give the row ROW of folder DIR another name in the merge (repeatable)")
+    p.add_argument("--note", action="append", default=[], metavar="TEXT",
+                   help="a line for the merge's notes, e.g. how the folders were run (repeatable)")
     p.add_argument("--overwrite", action="store_true",
                    help="replace an existing output folder written by cntrain")
     args = p.parse_args(argv)
@@ -261,7 +263,7 @@ def main(argv: list[str]) -> int:
             p.error(f"{path} is not JSON ({exc.msg}, line {exc.lineno})")
     command = shlex.join(["cntrain", "compare-merge", *argv])
     try:
-        res = merge(folders, renames, command)
+        res = merge(folders, renames, command, args.note)
         prepare_out(args.out, args.overwrite, False)
     except ValueError as exc:  # nothing written: one line
         sys.stderr.write(f"cntrain: error: {exc}\n")
