@@ -29,7 +29,6 @@ import torch
 
 from ._extras import require_extra
 from .compare_core import MethodRun
-from .core.checkpoint import atomic_write_text
 
 if TYPE_CHECKING:
     from .compare_tasks import CompareTask
@@ -272,8 +271,8 @@ def _train_all(args: argparse.Namespace, pool: concurrent.futures.Executor | Non
 def run(args: argparse.Namespace, command: str) -> dict[str, Any]:
     """Train every method on every seed and write the results into ``args.out``."""
     from .compare_methods import PEERS, default_settings
-    from .compare_report import plot, results, table
-    from .experiments.common import machine, write_json
+    from .compare_report import results, write_folder
+    from .experiments.common import machine
 
     ct = args.compare_task
     budget = args.budget_evals or ct.budget(args.budget)
@@ -293,12 +292,7 @@ def run(args: argparse.Namespace, command: str) -> dict[str, Any]:
                   machine=machine(),
                   command=command)
     res["jobs"], res["points"], res["n_val"] = args.jobs, args.points, args.n_val
-    write_json(args.out / "results.json", res)
-    atomic_write_text(args.out / "table.md", table(res, command))
-    title = f"{ct.task.name}: {budget:,} critic evaluations, {args.seeds} seeds"
-    ylabel = f"validation {'minus ' if ct.higher_is_better else ''}{ct.metric}"
-    plot(args.out / "curves_evals.png", rows, "evals", title, ylabel)
-    plot(args.out / "curves_wall.png", rows, "wall", title, ylabel)
+    write_folder(args.out, res, f"{ct.task.name}: {budget:,} critic evaluations, {args.seeds} seeds")
     return res
 
 

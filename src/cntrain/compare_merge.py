@@ -26,7 +26,7 @@ import statistics
 import sys
 from collections.abc import Mapping, Sequence
 from pathlib import Path
-from typing import Any, NoReturn
+from typing import Any
 
 __all__ = ["main", "merge"]
 
@@ -55,20 +55,19 @@ def _command_args(res: Mapping[str, Any]) -> argparse.Namespace | None:
         return None
 
 
-def _seeds(res: Mapping[str, Any], row: Mapping[str, Any]) -> list[int] | None:
-    """A row's training seeds: its ``seeds``, else those of the folder's command; None where neither says."""
+def _seeds(ns: argparse.Namespace | None, row: Mapping[str, Any]) -> list[int] | None:
+    """A row's training seeds: its ``seeds``, else those of its folder's command ``ns``; None where
+    neither says."""
     if "seeds" in row:
         return list(row["seeds"])
-    ns = _command_args(res)
     if ns is None:
         return None
     seeds = list(range(ns.seed, ns.seed + ns.seeds))
     return seeds if len(seeds) == len(row["per_seed"]) else None
 
 
-def _validation(res: Mapping[str, Any]) -> dict[str, Any]:
-    """The folder's ``--points`` and ``--n-val`` where it records them or its command says them."""
-    ns = _command_args(res)
+def _validation(res: Mapping[str, Any], ns: argparse.Namespace | None) -> dict[str, Any]:
+    """The folder's ``--points`` and ``--n-val`` where it records them or its command ``ns`` says them."""
     return {k: res[k] if k in res else getattr(ns, k) for k in VALIDATION if k in res or ns is not None}
 
 
@@ -165,7 +164,8 @@ def merge(folders: Sequence[tuple[str, Any]], renames: Mapping[tuple[str, str], 
     for folder, res in folders:
         _check(folder, res)
     base_name, base = folders[0]
-    checks = {folder: _validation(res) for folder, res in folders}
+    commands = {folder: _command_args(res) for folder, res in folders}
+    checks = {folder: _validation(res, commands[folder]) for folder, res in folders}
     for folder, res in folders:
         for key in SAME:
             if res[key] != base[key]:
@@ -191,7 +191,7 @@ def merge(folders: Sequence[tuple[str, Any]], renames: Mapping[tuple[str, str], 
                 if key not in read:
                     as_error.pop(key, None)
             groups.setdefault(renames.get((folder, name), name), []).append(
-                (folder, name, as_error, _seeds(res, read)))
+                (folder, name, as_error, _seeds(commands[folder], read)))
     rows: dict[str, Any] = {}
     for name, parts in groups.items():
         if len(parts) == 1:
@@ -216,17 +216,11 @@ def merge(folders: Sequence[tuple[str, Any]], renames: Mapping[tuple[str, str], 
                                 for folder, res in folders], **({"notes": notes} if notes else {}))
 
 
-class _Parser(argparse.ArgumentParser):
-    def error(self, message: str) -> NoReturn:
-        sys.stderr.write(f"cntrain: error: {message}\n")
-        raise SystemExit(2)
-
-
 def main(argv: list[str]) -> int:
     """``cntrain compare-merge DIR [DIR ...] --out OUT``; returns the exit code."""
-    from .compare_report import as_score, plot, table
-    from .core.checkpoint import atomic_write_text
-    from .experiments.common import prepare_out, write_json
+    from .compare import _Parser
+    from .compare_report import write_folder
+    from .experiments.common import prepare_out
 
     p = _Parser(prog="cntrain compare-merge", description=(__doc__ or "").split("\n\n")[0])
     p.add_argument("folders", nargs="+", type=Path, help="result folders of `cntrain compare` (results.json)")
@@ -268,13 +262,6 @@ def main(argv: list[str]) -> int:
     except ValueError as exc:  # nothing written: one line
         sys.stderr.write(f"cntrain: error: {exc}\n")
         return 2
-    write_json(args.out / "results.json", res)
-    atomic_write_text(args.out / "table.md", table(res, command))
-    shown = res["rows"]
-    rows = {k: as_score(v) for k, v in shown.items()} if res["higher_is_better"] else shown  # errors again
-    title = f"{res['task']}: {res['budget_evals']:,} critic evaluations, merged"
-    ylabel = f"validation {'minus ' if res['higher_is_better'] else ''}{res['metric']}"
-    plot(args.out / "curves_evals.png", rows, "evals", title, ylabel)
-    plot(args.out / "curves_wall.png", rows, "wall", title, ylabel)
-    print(f"wrote {args.out}: {', '.join(shown)}; best peer {res['best_peer']}", flush=True)
+    write_folder(args.out, res, f"{res['task']}: {res['budget_evals']:,} critic evaluations, merged")
+    print(f"wrote {args.out}: {', '.join(res['rows'])}; best peer {res['best_peer']}", flush=True)
     return 0

@@ -12,7 +12,7 @@ from typing import Any
 from .compare_core import MethodRun
 
 __all__ = ["aggregate", "as_score", "evals_to_reach", "mean_curve", "plot", "results", "seed_row",
-           "std_over_seeds", "table"]
+           "std_over_seeds", "table", "write_folder"]
 
 Curve = list[tuple[int, float, float]]
 
@@ -169,3 +169,18 @@ def plot(path: Path, rows: Mapping[str, dict[str, Any]], x: str, title: str, yla
     fig.tight_layout()
     fig.savefig(path)
     plt.close(fig)
+
+
+def write_folder(out: Path, res: Mapping[str, Any], title: str) -> None:
+    """``results.json``, ``table.md`` (with ``res["command"]``) and the two plots of ``res`` (a
+    :func:`results` object) into the folder ``out``."""
+    from .core.checkpoint import atomic_write_text
+    from .experiments.common import write_json
+
+    write_json(out / "results.json", res)
+    atomic_write_text(out / "table.md", table(res, str(res["command"])))
+    hib = bool(res["higher_is_better"])
+    rows = {k: as_score(dict(v)) for k, v in res["rows"].items()} if hib else res["rows"]  # errors again
+    ylabel = f"validation {'minus ' if hib else ''}{res['metric']}"
+    plot(out / "curves_evals.png", rows, "evals", title, ylabel)
+    plot(out / "curves_wall.png", rows, "wall", title, ylabel)
